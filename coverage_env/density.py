@@ -1,0 +1,76 @@
+"""Importance densities on a domain's raster, and the row prefix tables the kernel reads.
+
+φ is piecewise constant on pixels, zero outside the domain mask, and normalized so that
+Σ φ h² = 1. For every raster row (fixed x) the tables hold the cumulative integrals along y of
+φ, yφ and y²φ up to each pixel edge; the integral over any interval [a, b] of a row then costs two
+look-ups, exact for the piecewise-constant φ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from coverage_env.domain import Domain
+
+
+@dataclass(frozen=True)
+class GaussianMixture:
+    """Isotropic Gaussian mixture: `means` (K, 2), `sigmas` (K,), `weights` (K,) summing to 1."""
+
+    means: np.ndarray
+    sigmas: np.ndarray
+    weights: np.ndarray
+
+    @classmethod
+    def random(
+        cls, domain: Domain, n_peaks: int, sigma_range: tuple[float, float], rng: np.random.Generator
+    ) -> "GaussianMixture":
+        """Means uniform over the domain, σ uniform in `sigma_range`, equal weights."""
+        means = domain.sample(rng, n_peaks)
+        sigmas = rng.uniform(sigma_range[0], sigma_range[1], size=n_peaks)
+        return cls(means, sigmas, np.full(n_peaks, 1.0 / n_peaks))
+
+    def rasterize(self, domain: Domain) -> np.ndarray:
+        """The normalized density raster (nx, ny) of this mixture on `domain`."""
+        nx, ny = domain.shape
+        h = domain.resolution
+        x = domain.origin[0] + (np.arange(nx) + 0.5) * h
+        y = domain.origin[1] + (np.arange(ny) + 0.5) * h
+        gx = np.exp(-0.5 * ((x[None, :] - self.means[:, :1]) / self.sigmas[:, None]) ** 2)
+        gy = np.exp(-0.5 * ((y[None, :] - self.means[:, 1:]) / self.sigmas[:, None]) ** 2)
+        scale = self.weights / (2.0 * np.pi * self.sigmas**2)
+        raw = np.einsum("k,kx,ky->xy", scale, gx, gy)
+        return normalize(raw, domain)
+
+
+def normalize(raster: Any, domain: Domain) -> np.ndarray:
+    """Mask `raster` by the domain and scale it so that Σ φ h² = 1."""
+    raster = np.asarray(raster, dtype=np.float64)
+    if raster.shape != domain.shape:
+        raise ValueError(f"density raster has shape {raster.shape}, the domain's raster is {domain.shape}")
+    if not np.all(np.isfinite(raster)) or np.any(raster < 0):
+        raise ValueError("density raster must be finite and non-negative")
+    masked = np.where(domain.mask, raster, 0.0)
+    total = masked.sum() * domain.resolution**2
+    if not total > 0:
+        raise ValueError("density raster has zero mass inside the domain")
+    return masked / total
+
+
+def row_tables(phi: np.ndarray, domain: Domain) -> np.ndarray:
+    """(nx, ny + 1, 4) row tables: [..., j, p] for p < 3 is the integral along the row of y^p φ
+    from the row's start to pixel edge j; [..., j, 3] is φ on pixel j (0 past the last pixel).
+    The four values a look-up needs share one cache line."""
+    h = domain.resolution
+    nx, ny = phi.shape
+    edges = domain.origin[1] + np.arange(ny + 1) * h
+    lo, hi = edges[:-1], edges[1:]
+    tables = np.zeros((nx, ny + 1, 4))
+    for power in range(3):
+        per_pixel = phi * ((hi ** (power + 1) - lo ** (power + 1)) / (power + 1))[None, :]
+        np.cumsum(per_pixel, axis=1, out=tables[:, 1:, power])
+    tables[:, :ny, 3] = phi
+    return tables

@@ -1,0 +1,344 @@
+"""The geometry kernel: moments of Voronoi cells and Voronoi cells ∩ sensing disks, and the
+Voronoi-neighbour (Delaunay) graph. Pure arrays in, pure arrays out; nothing here knows about
+environments.
+
+Algorithm (DESIGN.md, "The kernel"):
+
+1. For each robot i, clip a large box (the domain's bounds grown by 100 diameters) by the bisector
+   half-planes {q : (p_j - p_i) · (q - (p_i + p_j) / 2) <= 0} of every other robot j. The cell that
+   remains is i's Voronoi cell; the robots j whose bisector contributes an edge of positive length
+   are i's Voronoi neighbours, i.e. its Delaunay neighbours (up to that distance). Clipping the
+   cell again by the domain's bounds gives its extent in x and the few bisectors that bound it
+   inside the domain.
+2. The cell (optionally ∩ the disk of radius r around p_i) is convex, so it meets each raster row
+   (fixed x = x_k, the pixel row's centre) in one interval [a, b]: every active bisector bounds y
+   from one side and the disk adds its chord. The integrals of φ, yφ and y²φ over [a, b] are two
+   look-ups in the row prefix tables of `coverage_env.density.row_tables`, exact for the
+   piecewise-constant φ; the x-moments take φ constant across the pixel row (the ∫(x - p_x)²
+   term adds the row's own variance h²/12, which makes uniform densities exact).
+
+Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
+integrals, independent of the raster's extent along y.
+
+Degenerate inputs are part of the contract. N = 1 gives one cell, the whole domain. Collinear
+robots give strip cells. Coincident robots share a position: the lower index owns the cell and the
+others get an empty one (mass 0, centroid = position); in the graph they are joined to each other
+and to the same Voronoi neighbours. A robot with an empty cell has centroid equal to its position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+# Per robot, the kernel writes these columns of its output row.
+_MASS, _CX, _CY, _MASS_FULL, _CX_FULL, _CY_FULL, _COST = range(7)
+_COLUMNS = 7
+_BOX_TAG = -1
+_MARGIN_DIAMETERS = 100.0
+_EDGE_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class CellMoments:
+    """Moments of every robot's cell, for B configurations of N robots.
+
+    Attributes:
+        mass: (B, N) m_i(r) = ∫ φ over V_i ∩ A_i(r).
+        centroid: (B, N, 2) c_i(r); equals p_i where the mass is zero.
+        mass_full: (B, N) ∫ φ over the whole Voronoi cell V_i (r = ∞).
+        centroid_full: (B, N, 2) centroid of the whole cell.
+        cost: (B, N) ∫_{V_i} ||p_i - q||² φ(q) dq; the coverage reward is J = -cost.sum(-1).
+        adjacency: (B, N, N) bool, the Voronoi-neighbour (Delaunay) graph, symmetric.
+    """
+
+    mass: np.ndarray
+    centroid: np.ndarray
+    mass_full: np.ndarray
+    centroid_full: np.ndarray
+    cost: np.ndarray
+    adjacency: np.ndarray
+
+    @property
+    def reward(self) -> np.ndarray:
+        """(B,) the coverage reward J(p) = -Σ_i cost_i."""
+        return -self.cost.sum(axis=-1)
+
+
+def cell_moments(
+    positions: np.ndarray,
+    tables: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    sensing_radius: float,
+    slots: np.ndarray | None = None,
+) -> CellMoments:
+    """Moments of the Voronoi cells of `positions` (B, N, 2) on the density rasters.
+
+    Args:
+        positions: (B, N, 2) robot positions (a (N, 2) array is treated as B = 1).
+        tables: (S, nx, ny + 1, 4) row tables of S density rasters (`density.row_tables`).
+        origin, resolution: the raster's lower-left corner and pixel side.
+        sensing_radius: r of the disks for `mass` and `centroid` (math.inf for none).
+        slots: (B,) which of the S rasters each configuration uses; default: raster b for
+            configuration b when S == B, raster 0 for all when S == 1.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    single = positions.ndim == 2
+    if single:
+        positions = positions[None]
+    batch, n_robots = positions.shape[:2]
+    if slots is None:
+        slots = np.zeros(batch, dtype=np.int64) if tables.shape[0] == 1 else np.arange(batch, dtype=np.int64)
+    slots = np.ascontiguousarray(slots, dtype=np.int64)
+    if len(slots) != batch or slots.min() < 0 or slots.max() >= tables.shape[0]:
+        raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
+    out = np.empty((batch, n_robots, _COLUMNS))
+    adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
+    kernel = _batch_parallel if batch >= 4 else _batch_serial
+    kernel(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
+           float(sensing_radius), out, adjacency)
+    moments = CellMoments(
+        mass=out[..., _MASS],
+        centroid=out[..., _CX:_CY + 1],
+        mass_full=out[..., _MASS_FULL],
+        centroid_full=out[..., _CX_FULL:_CY_FULL + 1],
+        cost=out[..., _COST],
+        adjacency=adjacency,
+    )
+    if single:
+        moments = CellMoments(*(getattr(moments, f)[0] for f in moments.__dataclass_fields__))
+    return moments
+
+
+def edge_list(adjacency: np.ndarray, positions: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Directed edge index (2, E), both directions, and weights scale·||p_i - p_j|| (E,) of one graph."""
+    sources, targets = np.nonzero(adjacency)
+    weights = scale * np.linalg.norm(positions[sources] - positions[targets], axis=-1)
+    return np.stack([sources, targets]).astype(np.int64), weights
+
+
+@numba.njit(cache=True, inline="always")
+def _clip(xs, ys, tags, count, ax, ay, bound, tag, out_x, out_y, out_tags):
+    """Sutherland-Hodgman: keep {ax·x + ay·y <= bound}. tags[k] labels the edge k -> k+1."""
+    kept = 0
+    for k in range(count):
+        nxt = k + 1 if k + 1 < count else 0
+        side_k = ax * xs[k] + ay * ys[k] - bound
+        side_n = ax * xs[nxt] + ay * ys[nxt] - bound
+        if side_k <= 0.0:
+            out_x[kept] = xs[k]
+            out_y[kept] = ys[k]
+            out_tags[kept] = tags[k]
+            kept += 1
+            if side_n > 0.0:
+                t = side_k / (side_k - side_n)
+                out_x[kept] = xs[k] + t * (xs[nxt] - xs[k])
+                out_y[kept] = ys[k] + t * (ys[nxt] - ys[k])
+                out_tags[kept] = tag
+                kept += 1
+        elif side_n <= 0.0:
+            t = side_k / (side_k - side_n)
+            out_x[kept] = xs[k] + t * (xs[nxt] - xs[k])
+            out_y[kept] = ys[k] + t * (ys[nxt] - ys[k])
+            out_tags[kept] = tags[k]
+            kept += 1
+    return kept
+
+
+@numba.njit(cache=True, inline="always")
+def _row_integrals(row, y, y0, h, inv_h):
+    """∫ from the row's start to y of φ, yφ, y²φ along one row of the tables."""
+    j = int((y - y0) * inv_h)
+    last = row.shape[0] - 2
+    if j < 0:
+        j = 0
+    elif j > last:
+        j = last
+    edge = y0 + j * h
+    value = row[j, 3]
+    f0 = row[j, 0] + value * (y - edge)
+    f1 = row[j, 1] + value * (y * y - edge * edge) * 0.5
+    f2 = row[j, 2] + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
+    return f0, f1, f2
+
+
+@numba.njit(cache=True)
+def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
+    n = p.shape[0]
+    nx = table.shape[0]
+    x1 = x0 + nx * h
+    y1 = y0 + (table.shape[1] - 1) * h
+    margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0)
+    tolerance = _EDGE_TOLERANCE * (x1 - x0 + y1 - y0)
+    capacity = n + 12
+    ax_ = np.empty(capacity)
+    ay_ = np.empty(capacity)
+    at_ = np.empty(capacity, dtype=np.int64)
+    bx_ = np.empty(capacity)
+    by_ = np.empty(capacity)
+    bt_ = np.empty(capacity, dtype=np.int64)
+    distance = np.empty(n)  # squared
+    # Per robot: the rows its cell spans and the bisectors bounding it on a row at x, as
+    # y <= intercept + slope * x (upper) or y >= intercept + slope * x (lower).
+    k_low = np.zeros(n, dtype=np.int64)
+    k_high = np.full(n, -1, dtype=np.int64)
+    intercept = np.empty((n, n))
+    slope = np.empty((n, n))
+    upper = np.empty((n, n), dtype=np.bool_)
+    n_sloped = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        px = p[i, 0]
+        py = p[i, 1]
+        loses_tie = False
+        for j in range(n):
+            distance[j] = (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2
+        order = np.argsort(distance)
+        ax_[0] = x0 - margin
+        ay_[0] = y0 - margin
+        ax_[1] = x1 + margin
+        ay_[1] = y0 - margin
+        ax_[2] = x1 + margin
+        ay_[2] = y1 + margin
+        ax_[3] = x0 - margin
+        ay_[3] = y1 + margin
+        for k in range(4):
+            at_[k] = _BOX_TAG
+        count = 4
+        reach = np.inf  # squared distance from p_i to the cell's farthest vertex
+        for j in order:
+            if j == i:
+                continue
+            if distance[j] == 0.0:
+                adjacency[i, j] = True
+                loses_tie = loses_tie or j < i
+                continue
+            if 0.25 * distance[j] >= reach:
+                break
+            dx = p[j, 0] - px
+            dy = p[j, 1] - py
+            bound = dx * (px + 0.5 * dx) + dy * (py + 0.5 * dy)
+            count = _clip(ax_, ay_, at_, count, dx, dy, bound, j, bx_, by_, bt_)
+            ax_, bx_ = bx_, ax_
+            ay_, by_ = by_, ay_
+            at_, bt_ = bt_, at_
+            reach = 0.0
+            for k in range(count):
+                reach = max(reach, (ax_[k] - px) ** 2 + (ay_[k] - py) ** 2)
+        for k in range(count):
+            tag = at_[k]
+            if tag >= 0:
+                nxt = k + 1 if k + 1 < count else 0
+                if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
+                    adjacency[i, tag] = True
+        if loses_tie:
+            continue
+        count = _clip(ax_, ay_, at_, count, -1.0, 0.0, -x0, _BOX_TAG, bx_, by_, bt_)
+        count = _clip(bx_, by_, bt_, count, 1.0, 0.0, x1, _BOX_TAG, ax_, ay_, at_)
+        count = _clip(ax_, ay_, at_, count, 0.0, -1.0, -y0, _BOX_TAG, bx_, by_, bt_)
+        count = _clip(bx_, by_, bt_, count, 0.0, 1.0, y1, _BOX_TAG, ax_, ay_, at_)
+        if count == 0:
+            continue
+        x_low = np.inf
+        x_high = -np.inf
+        for k in range(count):
+            x_low = min(x_low, ax_[k])
+            x_high = max(x_high, ax_[k])
+            j = at_[k]
+            if j < 0:
+                continue
+            dx = p[j, 0] - px
+            dy = p[j, 1] - py
+            if dy == 0.0:
+                continue
+            c = n_sloped[i]
+            intercept[i, c] = (dx * (px + 0.5 * dx) + dy * (py + 0.5 * dy)) / dy
+            slope[i, c] = -dx / dy
+            upper[i, c] = dy > 0.0
+            n_sloped[i] = c + 1
+        k_low[i] = max(0, int(np.ceil((x_low - x0) / h - 0.5)))
+        k_high[i] = min(nx - 1, int(np.floor((x_high - x0) / h - 0.5)))
+    for i in range(n):
+        for j in range(i + 1, n):
+            linked = adjacency[i, j] or adjacency[j, i]
+            adjacency[i, j] = linked
+            adjacency[j, i] = linked
+    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, slope, upper, n_sloped, out)
+
+
+@numba.njit(cache=True)
+def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, slope, upper, n_sloped, out):
+    """Accumulate every cell's moments row by row (row-major, so each row's table stays cached)."""
+    n = p.shape[0]
+    inv_h = 1.0 / h
+    limited = radius < np.inf
+    acc = np.zeros((n, _COLUMNS))
+    first = table.shape[0]
+    last = -1
+    for i in range(n):
+        if k_low[i] <= k_high[i]:
+            first = min(first, k_low[i])
+            last = max(last, k_high[i])
+    for k in range(first, last + 1):
+        xc = x0 + (k + 0.5) * h
+        row = table[k]
+        for i in range(n):
+            if k < k_low[i] or k > k_high[i]:
+                continue
+            low = y0
+            high = y1
+            for a in range(n_sloped[i]):
+                bound = intercept[i, a] + slope[i, a] * xc
+                if upper[i, a]:
+                    high = min(high, bound)
+                else:
+                    low = max(low, bound)
+            if not low < high:
+                continue
+            px = p[i, 0]
+            py = p[i, 1]
+            a0, a1, a2 = _row_integrals(row, low, y0, h, inv_h)
+            b0, b1, b2 = _row_integrals(row, high, y0, h, inv_h)
+            m0 = b0 - a0
+            m1 = b1 - a1
+            m2 = b2 - a2
+            ddx = xc - px
+            acc[i, _MASS_FULL] += m0
+            acc[i, _CX_FULL] += xc * m0
+            acc[i, _CY_FULL] += m1
+            acc[i, _COST] += (ddx * ddx + h * h / 12.0) * m0 + m2 - 2.0 * py * m1 + py * py * m0
+            if limited and ddx * ddx <= radius * radius:
+                half = np.sqrt(radius * radius - ddx * ddx)
+                d_low = max(low, py - half)
+                d_high = min(high, py + half)
+                if d_low < d_high:
+                    c0, c1, _ = _row_integrals(row, d_low, y0, h, inv_h)
+                    e0, e1, _ = _row_integrals(row, d_high, y0, h, inv_h)
+                    acc[i, _MASS] += e0 - c0
+                    acc[i, _CX] += xc * (e0 - c0)
+                    acc[i, _CY] += e1 - c1
+    for i in range(n):
+        if not limited:
+            acc[i, _MASS] = acc[i, _MASS_FULL]
+            acc[i, _CX] = acc[i, _CX_FULL]
+            acc[i, _CY] = acc[i, _CY_FULL]
+        for mass, cx, cy in ((_MASS, _CX, _CY), (_MASS_FULL, _CX_FULL, _CY_FULL)):
+            m = acc[i, mass] * h
+            out[i, mass] = m
+            out[i, cx] = acc[i, cx] / acc[i, mass] if m > 0.0 else p[i, 0]
+            out[i, cy] = acc[i, cy] / acc[i, mass] if m > 0.0 else p[i, 1]
+        out[i, _COST] = max(acc[i, _COST] * h, 0.0)
+
+
+@numba.njit(cache=True)
+def _batch_serial(positions, slots, tables, x0, y0, h, radius, out, adjacency):
+    for b in range(positions.shape[0]):
+        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, out[b], adjacency[b])
+
+
+@numba.njit(cache=True, parallel=True)
+def _batch_parallel(positions, slots, tables, x0, y0, h, radius, out, adjacency):
+    for b in numba.prange(positions.shape[0]):
+        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, out[b], adjacency[b])
