@@ -149,7 +149,7 @@ class CoverageSim:
     def constrain_motion(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Where robots moving in straight lines from `start` to `target` end up inside the domain."""
         x0, y0, x1, y1 = self.domain.bounds
-        clipped = np.stack([np.clip(target[..., 0], x0, x1), np.clip(target[..., 1], y0, y1)], axis=-1)
+        clipped = np.minimum(np.maximum(target, (x0, y0)), (x1, y1))
         if self.domain.is_box:
             return clipped
         samples = max(2, int(np.ceil(4 * self.config.max_speed / self.domain.resolution)) + 1)
@@ -213,6 +213,6 @@ class CoverageSim:
 
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
     """Scale each action (..., 2) down to norm `max_speed` where it is longer."""
-    norms = np.linalg.norm(actions, axis=-1, keepdims=True)
+    norms = np.sqrt(np.einsum("...i,...i->...", actions, actions))[..., None]
     scale = np.minimum(1.0, max_speed / np.maximum(norms, 1e-300))
     return actions * scale
