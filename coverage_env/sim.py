@@ -30,6 +30,7 @@ from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, normalize, row_tables
 from coverage_env.domain import Domain
 from coverage_env.geometry import CellMoments, cell_moments, edge_list
+from coverage_env.oracle import Oracle
 
 _START_ATTEMPTS = 1000
 
@@ -209,6 +210,18 @@ class CoverageSim:
         """Voronoi-neighbour graph of one environment: edge index (2, E) with both directions,
         and weights C·||p_i - p_j|| (E,) with C = `edge_scale`."""
         return edge_list(self.moments.adjacency[env_index], self.positions[env_index], self.edge_scale)
+
+    def oracle(self, env_index: int = 0) -> Oracle:
+        """Privileged information (density, domain, mixture) of one environment's episode."""
+        mixture = None
+        if self.means.shape[1]:
+            b = env_index
+            mixture = GaussianMixture(self.means[b].copy(), self.sigmas[b].copy(), self.weights[b].copy())
+        density = self.density[env_index].copy()
+        tables = self.tables[env_index].copy()
+        density.flags.writeable = False
+        tables.flags.writeable = False
+        return Oracle(density, self.domain, mixture, tables)
 
 
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:

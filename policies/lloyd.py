@@ -1,0 +1,80 @@
+"""Lloyd's limited-range law (Cortés et al.): each robot moves toward the centroid of its
+Voronoi cell ∩ sensing disk, from its own observation [p - c, m] only."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from coverage_env.geometry import cell_moments
+from coverage_env.sim import CoverageSim
+from policies.base import features_of, limit_speed
+
+LLOYD_MODES = ("clip", "gradient")
+
+
+class LloydPolicy:
+    """u_i = clip(gain · (c_i - p_i), max_speed) (``mode="clip"``, default), or the paper's
+    gradient form u_i = 2 · gain · m_i · (c_i - p_i) (``mode="gradient"``), limited to max_speed.
+
+    Decentralized: it reads nothing but each robot's observation (and the speed limit, which a
+    robot knows about itself). A robot whose cell ∩ disk is empty has c = p and stays put.
+    """
+
+    def __init__(self, gain: float = 1.0, mode: str = "clip") -> None:
+        if mode not in LLOYD_MODES:
+            raise ValueError(f"mode={mode!r}: must be one of {LLOYD_MODES}")
+        if not gain > 0:
+            raise ValueError(f"gain={gain!r}: must be > 0")
+        self.gain = float(gain)
+        self.mode = mode
+        self.max_speed = np.inf
+
+    def reset(self, env: Any) -> None:
+        self.max_speed = env.config.max_speed
+
+    def act(self, observations: dict[str, Any], infos: dict[str, dict]) -> dict[str, np.ndarray]:
+        agents = list(observations)
+        features = np.stack([features_of(observations[agent]) for agent in agents])
+        actions = self._law(features)
+        return dict(zip(agents, actions))
+
+    def reset_batch(self, sim: CoverageSim) -> None:
+        self.max_speed = sim.config.max_speed
+
+    def act_batch(self, sim: CoverageSim) -> np.ndarray:
+        return self._law(sim.features())
+
+    def _law(self, features: np.ndarray) -> np.ndarray:
+        offset = -features[..., :2].astype(np.float64)
+        if self.mode == "gradient":
+            offset = 2.0 * features[..., 2:3].astype(np.float64) * offset
+        return limit_speed(self.gain * offset, self.max_speed)
+
+
+def lloyd_descent(
+    starts: np.ndarray,
+    tables: np.ndarray,
+    slots: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    max_iterations: int,
+    tolerance: float,
+) -> tuple[np.ndarray, int]:
+    """Full-information Lloyd iterations p <- c(p) (r = ∞, no speed limit) on B configurations.
+
+    Configurations (B, N, 2) in `starts` use the density tables `tables[slots[b]]`. A
+    configuration stops moving once max_i ||p_i - c_i|| < `tolerance`; the loop ends when all have
+    stopped or after `max_iterations`. Returns the final configurations and the iterations run.
+    """
+    positions = np.array(starts, dtype=np.float64)
+    running = np.arange(len(positions))
+    iterations = 0
+    while len(running) and iterations < max_iterations:
+        moments = cell_moments(positions[running], tables, origin, resolution, np.inf, slots[running])
+        steps = moments.centroid_full - positions[running]
+        positions[running] = moments.centroid_full
+        iterations += 1
+        running = running[np.abs(steps).max(axis=(1, 2)) >= tolerance]
+    return positions, iterations
