@@ -1,0 +1,61 @@
+"""`python -m benchmarks main`: the README's main job.
+
+Evaluates the shipped K = 2 GNN (`GNNPolicy.pretrained("paper-k2")`), Lloyd's algorithm and the
+clairvoyant expert on the paper config from identical starts, prints the table, writes the
+results and figures, and a picture of one episode of each controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.baselines import write_results
+from benchmarks.evaluate import evaluate
+from coverage_env.config import CoverageConfig
+from coverage_env.env import CoverageEnv
+from policies import ExpertPolicy, LloydPolicy
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trials", type=int, default=100, help="episodes per controller (default 100)")
+    parser.add_argument("--first-seed", type=int, default=10_000, help="seed of the first episode")
+    parser.add_argument("--out", type=Path, default=Path("runs/main"), help="output folder")
+
+
+def controllers() -> dict:
+    """Lloyd, the shipped K = 2 GNN and the expert."""
+    from policies.gnn import GNNPolicy
+
+    return {"Lloyd": LloydPolicy(), "GNN (K=2)": GNNPolicy.pretrained("paper-k2"), "Expert": ExpertPolicy()}
+
+
+def run(args: argparse.Namespace) -> None:
+    config = CoverageConfig()
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    policies = controllers()
+    results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
+    write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
+    picture = args.out / "episode.png"
+    draw_episode(policies, config, args.first_seed, picture)
+    print(f"wrote {picture}")
+
+
+def draw_episode(policies: dict, config: CoverageConfig, seed: int, path: Path) -> None:
+    """Final frames of one episode per controller, side by side."""
+    import imageio.v3 as iio
+
+    frames = []
+    for policy in policies.values():
+        env = CoverageEnv(render_mode="rgb_array", config=config)
+        observations, infos = env.reset(seed=seed)
+        policy.reset(env)
+        while env.agents:
+            observations, _, _, _, infos = env.step(policy.act(observations, infos))
+        frames.append(env.render())
+        env.close()
+    height = max(frame.shape[0] for frame in frames)
+    padded = [np.pad(f, ((0, height - f.shape[0]), (0, 8), (0, 0)), constant_values=255) for f in frames]
+    iio.imwrite(path, np.concatenate(padded, axis=1))

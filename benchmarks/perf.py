@@ -1,0 +1,129 @@
+"""`python -m benchmarks perf`: the performance figures the issues ask for, as medians.
+
+Each figure is the median of several repeats, measured in one run on this machine. The targets
+are printed beside them; nothing here asserts (timings are not tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from typing import Callable
+
+import numpy as np
+
+from coverage_env.config import CoverageConfig
+from coverage_env.density import GaussianMixture, row_tables
+from coverage_env.domain import Domain
+from coverage_env.env import CoverageEnv
+from coverage_env.geometry import cell_moments
+from coverage_env.sim import CoverageSim
+from policies import ExpertPolicy
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--repeats", type=int, default=5, help="repeats per figure (median reported)")
+    parser.add_argument("--only", nargs="*", default=None, help="names of the figures to run (default all)")
+
+
+def median_seconds(task: Callable[[], object], repeats: int) -> float:
+    """Median wall time of `task` over `repeats` runs, after one warm-up run."""
+    task()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        task()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def env_steps_per_second(repeats: int) -> tuple[float, str]:
+    env = CoverageEnv()
+    actions = {agent: np.array([0.3, -0.2], dtype=np.float32) for agent in env.possible_agents}
+    steps = 5 * env.config.max_cycles
+
+    def episodes() -> None:
+        for seed in range(5):
+            env.reset(seed=seed)
+            while env.agents:
+                env.step(actions)
+
+    return steps / median_seconds(episodes, repeats), "steps/s (target >= 5,000)"
+
+
+def sim_robot_steps_per_second(repeats: int) -> tuple[float, str]:
+    sim = CoverageSim(n_envs=256)
+    sim.reset(seeds=list(range(256)))
+    actions = np.random.default_rng(0).normal(size=(256, 10, 2))
+
+    def steps() -> None:
+        for _ in range(16):
+            sim.step(actions)
+
+    return 16 * 256 * 10 / median_seconds(steps, repeats), "robot-steps/s, B=256 N=10 (target >= 200,000)"
+
+
+def _big_raster(seed: int = 0) -> tuple[Domain, np.ndarray, np.random.Generator]:
+    domain = Domain.rectangle(1024, 1024, 1.0)
+    rng = np.random.default_rng(seed)
+    mixture = GaussianMixture.random(domain, 32, (30.0, 100.0), rng)
+    return domain, row_tables(mixture.rasterize(domain), domain)[None], rng
+
+
+def kernel_1024_ms(repeats: int) -> tuple[float, str]:
+    domain, tables, rng = _big_raster()
+    positions = domain.sample(rng, 32)
+
+    def call() -> None:
+        for _ in range(100):
+            cell_moments(positions, tables, domain.origin, 1.0, np.inf)
+
+    return 1e3 * median_seconds(call, repeats) / 100, "ms per call, 1024x1024 raster, N=32, r=inf (target <= 0.3)"
+
+
+def expert_plan_ms(repeats: int) -> tuple[float, str]:
+    sim = CoverageSim(n_envs=1)
+    expert = ExpertPolicy()
+    seeds = iter(range(10**6))
+
+    def plan() -> None:
+        sim.reset(seeds=[next(seeds)])
+        expert.reset_batch(sim)
+
+    return 1e3 * median_seconds(plan, repeats), "ms per episode, paper config, M=16 (target <= 50)"
+
+
+def expert_1024_seconds(repeats: int) -> tuple[float, str]:
+    domain, tables, rng = _big_raster(1)
+    config = CoverageConfig(domain=Domain.rectangle(1024, 1024, 1.0), resolution=1.0, n_robots=32)
+    sim = CoverageSim(config, n_envs=1)
+    sim.tables[0] = tables[0]
+    expert = ExpertPolicy(n_runs=10, max_iterations=100, tolerance=0.0)
+
+    def plan() -> None:
+        expert.plan(sim.oracle(0), 32)
+
+    return median_seconds(plan, repeats), "s, 1024x1024, N=32, 32 Gaussians, 10 tries x 100 iterations (target <= 0.25)"
+
+
+FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
+    "env_step": env_steps_per_second,
+    "sim_batched": sim_robot_steps_per_second,
+    "kernel_1024": kernel_1024_ms,
+    "expert_plan": expert_plan_ms,
+    "expert_1024": expert_1024_seconds,
+}
+
+
+def run(args: argparse.Namespace) -> dict[str, float]:
+    names = args.only or list(FIGURES)
+    unknown = sorted(set(names) - set(FIGURES))
+    if unknown:
+        raise SystemExit(f"unknown figure(s) {unknown}; known: {sorted(FIGURES)}")
+    results = {}
+    for name in names:
+        value, unit = FIGURES[name](args.repeats)
+        results[name] = value
+        print(f"{name:<14}{value:>14,.3f}  {unit}", flush=True)
+    return results
