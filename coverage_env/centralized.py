@@ -111,7 +111,9 @@ class CoverageVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, config: CoverageConfig | None = None, **fields: Any) -> None:
         fields.pop("render_mode", None)
-        self.sim = CoverageSim(config, n_envs=num_envs, **fields)
+        if config is None or fields:
+            config = CoverageConfig.from_kwargs(**fields) if config is None else config.replace(**fields)
+        self.sim = CoverageSim(config, n_envs=num_envs)
         self.config = self.sim.config
         self.num_envs = num_envs
         self.single_observation_space, self.single_action_space = _joint_spaces(self.sim)

@@ -98,9 +98,29 @@ class CoverageConfig:
             fail("reward_mode", self.reward_mode, f"must be one of {REWARD_MODES}")
         if self.obs_mode not in OBS_MODES:
             fail("obs_mode", self.obs_mode, f"must be one of {OBS_MODES}")
-        if self.edge_scale is not None and (not _is_real(self.edge_scale) or not self.edge_scale > 0):
-            fail("edge_scale", self.edge_scale, "must be None or a number > 0")
+        if self.edge_scale is not None and (
+            not _is_real(self.edge_scale) or not math.isfinite(self.edge_scale) or not self.edge_scale > 0
+        ):
+            fail("edge_scale", self.edge_scale, "must be None or a finite number > 0")
         object.__setattr__(self, "sigma_range", (float(low), float(high)))
+        if self.domain is not None or self.density is not None:
+            self._check_domain_and_density(fail)
+
+    def _check_domain_and_density(self, fail: Any) -> None:
+        """Rasterize the domain (and normalize the density) once, so that an empty or malformed
+        polygon or raster fails here, naming the field, rather than later inside the simulator."""
+        from coverage_env.density import normalize
+        from coverage_env.domain import Domain
+
+        try:
+            domain = Domain.from_config(self)
+        except (TypeError, ValueError) as error:
+            fail("domain", self.domain, str(error))
+        if self.density is not None:
+            try:
+                normalize(self.density, domain)
+            except (TypeError, ValueError) as error:
+                fail("density", self.density, str(error))
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> "CoverageConfig":
@@ -123,6 +143,10 @@ class CoverageConfig:
         """The fields as JSON-friendly values (arrays as nested lists, inf as the string "inf")."""
 
         def encode(value: Any) -> Any:
+            if isinstance(value, np.integer):
+                return int(value)
+            if isinstance(value, np.floating):
+                value = float(value)
             if isinstance(value, np.ndarray):
                 return value.tolist()
             if isinstance(value, float) and math.isinf(value):

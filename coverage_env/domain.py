@@ -50,6 +50,11 @@ class Domain:
         if not np.all(np.isfinite(vertices)):
             raise ValueError("domain polygon has non-finite vertices")
         low, high = vertices.min(axis=0), vertices.max(axis=0)
+        x, y = vertices[:, 0] - low[0], vertices[:, 1] - low[1]
+        area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+        if not area > 1e-12 * float(np.max(high - low)) ** 2:
+            # Collinear vertices: matplotlib would still "contain" the pixel centres on the line.
+            raise ValueError("domain polygon has zero area (collinear vertices)")
         nx = _cells(high[0] - low[0], resolution, "polygon width")
         ny = _cells(high[1] - low[1], resolution, "polygon height")
         centres = _pixel_centres((float(low[0]), float(low[1])), resolution, nx, ny)
@@ -112,12 +117,23 @@ class Domain:
         return _pixel_centres(self.origin, self.resolution, nx, ny)
 
     def contains(self, points: Any) -> np.ndarray:
-        """Bool array: which points (..., 2) lie on an inside pixel (boundary included)."""
+        """Bool array: which points (..., 2) lie on a closed inside pixel, i.e. on an inside pixel
+        or on its edges and corners (the domain's boundary included, inner walls too)."""
         points = np.asarray(points, dtype=float)
         x0, y0, x1, y1 = self.bounds
         in_box = (points[..., 0] >= x0) & (points[..., 0] <= x1) & (points[..., 1] >= y0) & (points[..., 1] <= y1)
-        ix, iy = self.pixel_index(np.where(in_box[..., None], points, self.origin))
-        return in_box & self.mask[ix, iy]
+        safe = np.where(in_box[..., None], points, self.origin)
+        nx, ny = self.shape
+        u = (safe[..., 0] - self.origin[0]) / self.resolution
+        v = (safe[..., 1] - self.origin[1]) / self.resolution
+        # A point on a pixel edge (u or v integral) touches the pixels on both sides of it.
+        columns = [np.clip(i, 0, nx - 1).astype(np.int64) for i in (np.floor(u), np.ceil(u) - 1)]
+        rows = [np.clip(j, 0, ny - 1).astype(np.int64) for j in (np.floor(v), np.ceil(v) - 1)]
+        inside = np.zeros(in_box.shape, dtype=bool)
+        for ix in columns:
+            for iy in rows:
+                inside |= self.mask[ix, iy]
+        return in_box & inside
 
     def pixel_index(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Indices (ix, iy) of the pixels holding the points, clipped to the raster."""

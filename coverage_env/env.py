@@ -16,6 +16,9 @@ from coverage_env.domain import Domain
 from coverage_env.geometry import CellMoments, cell_moments
 from coverage_env.sim import CoverageSim
 
+#: dtype kinds accepted as actions: bool, signed / unsigned integer, float (not str, object, complex).
+_NUMERIC_KINDS = "biuf"
+
 
 @dataclass(frozen=True)
 class Oracle:
@@ -110,7 +113,10 @@ class CoverageEnv(ParallelEnv):
     def __init__(self, render_mode: str | None = None, config: CoverageConfig | None = None, **fields: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r}: must be one of {self.metadata['render_modes']} or None")
-        self.sim = CoverageSim(config, n_envs=1, **fields)
+        # Build the config here: every keyword must be a CoverageConfig field (n_envs is not one).
+        if config is None or fields:
+            config = CoverageConfig.from_kwargs(**fields) if config is None else config.replace(**fields)
+        self.sim = CoverageSim(config, n_envs=1)
         self.config = self.sim.config
         self.render_mode = render_mode
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
@@ -192,9 +198,11 @@ class CoverageEnv(ParallelEnv):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         if len(actions) == len(self.agents):
             try:
-                joint = np.array([actions[agent] for agent in self.agents], dtype=np.float64)
-                if joint.shape == (len(self.agents), 2) and np.isfinite(joint).all():
-                    return joint
+                raw = [np.asarray(actions[agent]) for agent in self.agents]
+                if all(action.dtype.kind in _NUMERIC_KINDS for action in raw):
+                    joint = np.array(raw, dtype=np.float64)
+                    if joint.shape == (len(self.agents), 2) and np.isfinite(joint).all():
+                        return joint
             except (KeyError, TypeError, ValueError):
                 pass
         self._diagnose_actions(actions)
@@ -208,7 +216,10 @@ class CoverageEnv(ParallelEnv):
             if agent not in actions:
                 raise ValueError(f"action missing for agent {agent!r}")
             try:
-                action = np.asarray(actions[agent], dtype=np.float64)
+                action = np.asarray(actions[agent])
+                if action.dtype.kind not in _NUMERIC_KINDS:  # strings, None, objects, complex
+                    raise TypeError
+                action = action.astype(np.float64)
             except (TypeError, ValueError):
                 raise ValueError(f"action of agent {agent!r} is not numeric: {actions[agent]!r}") from None
             if action.shape != (2,):

@@ -2,9 +2,9 @@
 
 A frame shows, from back to front:
 
-* the importance density φ as a heatmap (white = 0, dark blue = the episode's maximum);
-* pixels outside the domain's mask in grey, and the domain's outline in black;
-* the Voronoi partition of the robots (thin dark lines), clipped to the raster's bounding box;
+* the importance density φ as a heatmap, linear in φ (white = 0, dark blue = the episode's maximum);
+* the (Euclidean) Voronoi partition of the robots as thin dark lines, clipped to the raster's box;
+* pixels outside the domain's mask in grey (hiding the lines there), the domain's outline in black;
 * each robot's sensing disk (thin circle in its colour; omitted when the radius is infinite);
 * each robot's trail since `reset` and the robot itself (filled dot in its colour);
 * a caption bar below the map: step, coverage reward J and the fraction of peaks covered.
@@ -186,9 +186,9 @@ class Renderer:
                 pygame.draw.aacircle(surface, colour, (column, row), radius * self._scale, 1)
             if len(paths) > 1:
                 pygame.draw.lines(surface, colour, False, paths[:, i].tolist(), 2)
-        for i, (column, row) in enumerate(screen):
-            pygame.draw.circle(surface, ROBOT_COLOURS[i % len(ROBOT_COLOURS)], (column, row), 6)
-            pygame.draw.circle(surface, _INK, (column, row), 6, 1)
+        for i in reversed(range(len(screen))):  # lower indices on top, as they win ties
+            pygame.draw.circle(surface, ROBOT_COLOURS[i % len(ROBOT_COLOURS)], screen[i].tolist(), 6)
+            pygame.draw.circle(surface, _INK, screen[i].tolist(), 6, 1)
         surface.set_clip(clip)
 
     def _draw_caption(self, surface: Any, env: Any) -> None:

@@ -341,7 +341,7 @@ class GNNPolicy:
     def __init__(self, model: CoverageGNN, communication: bool | None = True) -> None:
         if not isinstance(model, CoverageGNN):
             raise ValueError(f"model must be a CoverageGNN, got {type(model).__name__}")
-        self.model = model.eval()
+        self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
         self.agents: list[str] | None = None
         self.max_speed = math.inf
@@ -475,7 +475,9 @@ def _jsonable(value: Any) -> Any:
     raise ValueError(f"metadata value of type {type(value).__name__} is not JSON-serializable: {value!r}")
 
 
-def save_checkpoint(path: str | Path, model: CoverageGNN, metadata: Mapping[str, Any] | None = None, sidecar: bool = True) -> Path:
+def save_checkpoint(
+    path: str | Path, model: CoverageGNN, metadata: Mapping[str, Any] | None = None, sidecar: bool = True
+) -> Path:
     """Write `model`'s weights and metadata to the single file `path` (see module doc).
 
     `metadata` is any JSON-friendly mapping (a `CoverageConfig` value is stored via ``to_json``);
@@ -524,7 +526,9 @@ def _config_mismatches(expected: Mapping[str, Any], stored: Mapping[str, Any]) -
     return problems
 
 
-def load_checkpoint(path: str | Path, expected_config: Any = None, map_location: Any = "cpu") -> tuple[CoverageGNN, dict[str, Any]]:
+def load_checkpoint(
+    path: str | Path, expected_config: Any = None, map_location: Any = "cpu"
+) -> tuple[CoverageGNN, dict[str, Any]]:
     """Load a checkpoint of `save_checkpoint` -> (model in eval mode, metadata dict).
 
     Uses ``torch.load(path, weights_only=True)``. Raises `ValueError` when the file is not such a

@@ -1,0 +1,197 @@
+"""Smoke tests with the RL libraries people will plug the environments into:
+SuperSuit -> Stable-Baselines3, SB3 on the joint Gymnasium env, and TorchRL's PettingZoo wrapper."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+
+import coverage_env
+
+ENV_ID = "coverage_env/Coverage-v0"
+
+
+@pytest.fixture(autouse=True)
+def _few_threads():
+    torch = pytest.importorskip("torch")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+# ---------------------------------------------------------------------------- SB3
+def test_supersuit_sb3_ppo_smoke():
+    ss = pytest.importorskip("supersuit")
+    sb3 = pytest.importorskip("stable_baselines3")
+    import torch
+
+    torch.manual_seed(0)
+    env = coverage_env.parallel_env(max_cycles=16)
+    env.reset(seed=0)  # SuperSuit's SB3 vec env has no seed(); seed the env before vectorizing
+    vec = ss.pettingzoo_env_to_vec_env_v1(env)
+    vec = ss.concat_vec_envs_v1(vec, 2, num_cpus=0, base_class="stable_baselines3")
+    assert vec.num_envs == 2 * env.config.n_robots
+    assert vec.observation_space.shape == (3,) and vec.action_space.shape == (2,)
+    model = sb3.PPO("MlpPolicy", vec, n_steps=64, batch_size=256, n_epochs=2, verbose=0, device="cpu")
+    model.learn(total_timesteps=3000)
+    assert model.num_timesteps >= 3000
+    # the trained policy drives the env
+    obs = vec.reset()
+    for _ in range(20):
+        actions, _ = model.predict(obs, deterministic=True)
+        obs, rewards, dones, infos = vec.step(actions)
+        assert obs.shape == (vec.num_envs, 3) and np.all(np.isfinite(rewards)) and np.all(rewards <= 0)
+    vec.close()
+
+
+def test_supersuit_dones_at_max_cycles():
+    ss = pytest.importorskip("supersuit")
+    pytest.importorskip("stable_baselines3")
+    env = coverage_env.parallel_env(max_cycles=5, n_robots=3)
+    env.reset(seed=1)
+    vec = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 1, num_cpus=0, base_class="stable_baselines3")
+    vec.reset()
+    done_steps = []
+    for t in range(12):
+        _, rewards, dones, infos = vec.step(np.zeros((3, 2), dtype=np.float32))
+        assert len(set(rewards.tolist())) == 1  # one team reward
+        if dones.any():
+            assert dones.all()
+            done_steps.append(t)
+    assert done_steps == [4, 9]
+
+
+def test_sb3_ppo_on_joint_gymnasium_env():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = gymnasium.make(ENV_ID, max_cycles=32)
+    model = sb3.PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=2, verbose=0, device="cpu", seed=0)
+    model.learn(total_timesteps=1024)
+    assert model.num_timesteps >= 1024
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action)
+    # SB3's own vectorization of the registered id
+    vec = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"n_robots": 3, "max_cycles": 8})
+    sb3.A2C("MlpPolicy", vec, n_steps=8, verbose=0, device="cpu", seed=0).learn(64)
+
+
+# ------------------------------------------------------------------------- TorchRL
+def _torchrl():
+    pytest.importorskip("torchrl")
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    return PettingZooWrapper, check_env_specs
+
+
+class TensorInfos:
+    """Builds a PettingZoo `BaseParallelWrapper` that keeps only the fixed-shape, numeric infos
+    ("mass", "centroid"). TorchRL turns every info value into a tensor of one fixed shape per
+    agent; see `test_torchrl_wrapper_raw_env`."""
+
+    KEEP = ("mass", "centroid")
+
+    @classmethod
+    def wrap(cls, env):
+        from pettingzoo.utils import BaseParallelWrapper
+
+        keep = cls.KEEP
+
+        class _Wrapper(BaseParallelWrapper):
+            def reset(self, seed=None, options=None):
+                obs, infos = self.env.reset(seed=seed, options=options)
+                return obs, self._strip(infos)
+
+            def step(self, actions):
+                obs, rewards, terms, truncs, infos = self.env.step(actions)
+                return obs, rewards, terms, truncs, self._strip(infos)
+
+            def state(self):
+                return self.env.state()
+
+            @staticmethod
+            def _strip(infos):
+                return {agent: {k: v for k, v in info.items() if k in keep} for agent, info in infos.items()}
+
+        return _Wrapper(env)
+
+
+_TORCHRL_INFO_REASON = (
+    "torchrl 0.15 PettingZooWrapper._init_env makes an Unbounded spec of torch.as_tensor(value).shape "
+    "for every info value and torch.stack()s the specs over the agent group, so every info value must "
+    "be numeric with one fixed shape for all agents and steps. CoverageEnv's infos (as DESIGN.md "
+    "specifies them) break this twice: "
+)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=ValueError,
+    reason=_TORCHRL_INFO_REASON + "'neighbours' is a list of agent-name strings -> ValueError 'too many dimensions "
+    "'str''. Workaround: TensorInfos.wrap (test_torchrl_check_env_specs).",
+)
+def test_torchrl_wrapper_raw_env():
+    PettingZooWrapper, check_env_specs = _torchrl()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(env=coverage_env.parallel_env(), use_mask=False)
+    check_env_specs(env)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=RuntimeError,
+    reason=_TORCHRL_INFO_REASON + "'displacements' has shape (degree_i, 2), different per agent -> RuntimeError "
+    "'Failed to stack tensors within a tensordict under the key displacements'.",
+)
+def test_torchrl_wrapper_variable_shape_infos():
+    PettingZooWrapper, check_env_specs = _torchrl()
+
+    class Displacements(TensorInfos):
+        KEEP = ("displacements",)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(env=Displacements.wrap(coverage_env.parallel_env()), use_mask=False)
+    check_env_specs(env)
+
+
+@pytest.mark.parametrize("use_mask", [False, True])
+def test_torchrl_check_env_specs(use_mask):
+    PettingZooWrapper, check_env_specs = _torchrl()
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(
+            env=TensorInfos.wrap(coverage_env.parallel_env(max_cycles=8)), use_mask=use_mask, seed=0, return_state=True
+        )
+    assert list(env.group_map) == ["robot"] and env.group_map["robot"] == [f"robot_{i}" for i in range(10)]
+    check_env_specs(env)
+    rollout = env.rollout(20, break_when_any_done=False)
+    assert rollout.batch_size == torch.Size([20])
+    assert rollout["robot", "observation"].shape == (20, 10, 3)
+    assert rollout["state"].shape == (20, 50)
+    reward = rollout["next", "robot", "reward"]
+    assert reward.shape == (20, 10, 1) and torch.all(reward <= 0)
+    assert torch.all(reward == reward[:, :1])  # one team reward
+    truncated = rollout["next", "robot", "truncated"].squeeze(-1)
+    assert truncated[7].all() and truncated[15].all() and truncated.sum() == 20  # all agents at t = 8, 16
+
+
+def test_torchrl_dict_observations():
+    PettingZooWrapper, check_env_specs = _torchrl()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = PettingZooWrapper(
+            env=TensorInfos.wrap(coverage_env.parallel_env(obs_mode="dict", n_robots=4, max_cycles=6)), use_mask=False
+        )
+    check_env_specs(env)
+    td = env.rollout(8, break_when_any_done=False)
+    assert td["robot", "observation", "neighbours"].shape == (8, 4, 6, 2)
