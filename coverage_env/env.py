@@ -257,8 +257,10 @@ class CoverageEnv(ParallelEnv):
         if self.sim.means.shape[1]:
             mixture = GaussianMixture(self.sim.means[0].copy(), self.sim.sigmas[0].copy(), self.sim.weights[0].copy())
         density = self.sim.density[0].copy()
+        tables = self.sim.tables[0].copy()  # a copy: writing to the oracle must not change the episode
         density.flags.writeable = False
-        return Oracle(density, self.sim.domain, mixture, self.sim.tables[0])
+        tables.flags.writeable = False
+        return Oracle(density, self.sim.domain, mixture, tables)
 
     def _observations(self) -> dict[str, Any]:
         features = self.sim.features()[0]

@@ -248,14 +248,14 @@ class GraphFilter(nn.Module):
 
     def forward(self, z: torch.Tensor, shift: torch.Tensor | None) -> torch.Tensor:
         """z (B, N, in), shift (B, N, N) or None (= no edges) -> (B, N, out)."""
-        out = z @ self.weight[0]
-        diffused = z
-        for k in range(1, self.k_hops + 1):
-            if shift is None:
-                break  # S = 0: every higher-order term vanishes
-            diffused = shift @ diffused  # S^k z by repeated products
-            out = out + diffused @ self.weight[k]
-        return out + self.bias
+        if shift is None:  # S = 0: every higher-order term vanishes
+            return z @ self.weight[0] + self.bias
+        terms = [z]
+        for _ in range(self.k_hops):
+            terms.append(shift @ terms[-1])  # S^k z by repeated products
+        # [z, Sz, ..., S^K z] @ [H_0; H_1; ...; H_K]: one matrix product for all taps.
+        stacked = torch.cat(terms, dim=-1)
+        return stacked @ self.weight.reshape(-1, self.out_features) + self.bias
 
     def extra_repr(self) -> str:
         return f"in={self.in_features}, out={self.out_features}, K={self.k_hops}"

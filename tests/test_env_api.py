@@ -48,8 +48,9 @@ def snapshot(env: CoverageEnv):
 
 
 # ------------------------------------------------------------------ upstream checkers
-@pytest.fixture(autouse=False)
+@pytest.fixture
 def quiet():
+    """Silence the checkers' advisory warnings (e.g. Dict observations are 'not a Box')."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         yield
@@ -68,10 +69,15 @@ def test_aec_api_test(quiet, obs_mode):
     api_test(coverage_v0.env(obs_mode=obs_mode), num_cycles=1000)
 
 
-def test_parallel_api_test_dict_observations(quiet):
+@pytest.mark.parametrize(
+    "fields",
+    [{"obs_mode": "dict", "n_robots": 3}, {"domain": l_shaped_room(), "width": 20, "length": 20}, {"n_robots": 1}],
+    ids=["dict", "l_room", "N=1"],
+)
+def test_parallel_api_test_variants(quiet, fields):
     from pettingzoo.test import parallel_api_test
 
-    parallel_api_test(coverage_v0.parallel_env(obs_mode="dict", n_robots=3), num_cycles=200)
+    parallel_api_test(coverage_v0.parallel_env(**fields), num_cycles=200)
 
 
 def test_seed_tests():
@@ -94,10 +100,22 @@ def test_state_test(quiet):
     state_test(coverage_v0.env(), coverage_v0.parallel_env(), num_cycles=100)
 
 
+def _without_checker_warnings(check, *modules):
+    """Run a checker that reports problems as warnings; fail on any warning raised from `modules`."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check()
+    found = [f"{w.filename}: {w.message}" for w in caught if any(m in w.filename for m in modules)]
+    assert not found, found
+
+
+_GYM_CHECKERS = ("gymnasium/utils/env_checker", "gymnasium/utils/passive_env_checker", "gymnasium/logger")
+
+
 def test_gymnasium_check_env_without_render():
     from gymnasium.utils.env_checker import check_env
 
-    check_env(gymnasium.make(ENV_ID).unwrapped, skip_render_check=True)
+    _without_checker_warnings(lambda: check_env(gymnasium.make(ENV_ID).unwrapped, skip_render_check=True), *_GYM_CHECKERS)
 
 
 def test_gymnasium_check_env_full():
@@ -105,15 +123,15 @@ def test_gymnasium_check_env_full():
     pytest.importorskip("pygame")
     from gymnasium.utils.env_checker import check_env
 
-    check_env(gymnasium.make(ENV_ID).unwrapped)
+    _without_checker_warnings(lambda: check_env(gymnasium.make(ENV_ID).unwrapped), *_GYM_CHECKERS)
 
 
 def test_sb3_check_env():
     from stable_baselines3.common.env_checker import check_env
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # SB3's checker only warns
-        check_env(gymnasium.make(ENV_ID).unwrapped, warn=True)
+    _without_checker_warnings(
+        lambda: check_env(gymnasium.make(ENV_ID).unwrapped, warn=True), "stable_baselines3", *_GYM_CHECKERS
+    )
 
 
 # ------------------------------------------------------------------------ registration
@@ -395,8 +413,12 @@ def test_oracle():
         assert np.all(oracle.domain.contains(mixture.means))
         assert np.all((mixture.sigmas >= 0.7) & (mixture.sigmas <= 1.0))
         np.testing.assert_allclose(mixture.weights, 0.25)
-        with pytest.raises(ValueError):
-            oracle.density[0, 0] = 1.0  # read-only
+        # read-only, and detached from the simulator: the privileged door cannot alter the episode
+        for array in (oracle.density, oracle.tables):
+            with pytest.raises(ValueError):
+                array[0, 0] = 1.0
+        assert not np.shares_memory(oracle.tables, env.sim.tables)
+        assert not np.shares_memory(oracle.density, env.sim.density)
         for _ in range(4):
             _, rewards, *_ = env.step(random_actions(env, rng))
             assert oracle.coverage_reward(env.positions) == rewards["robot_0"] == env.coverage_reward

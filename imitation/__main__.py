@@ -1,0 +1,140 @@
+"""`python -m imitation {generate,train,dagger}`: expert data, behaviour cloning, DAgger.
+
+Examples::
+
+    python -m imitation generate --out data/paper --episodes 2000
+    python -m imitation generate --out data/paper --episodes 2000 --ray          # local Ray instance
+    python -m imitation generate --out data/paper --episodes 2000 --ray auto     # existing cluster
+    python -m imitation train --data data/paper --k-hops 2 --epochs 30 --out models/k2.pt
+    python -m imitation dagger --data data/paper --init models/k2.pt --rounds 3 \\
+        --episodes-per-round 500 --out models/k2-dagger.pt
+
+Config fields of the environment (`--n-robots`, `--sensing-radius`, ...) default to the paper
+config; `generate` stores them in the dataset's manifest, and `train`/`dagger` read them back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from coverage_env.config import CoverageConfig
+from imitation.dataset import MANIFEST, generate, load
+from imitation.train import TrainConfig, checkpoint_metadata, dagger, train_bc
+from policies.gnn import GNNConfig, load_checkpoint, save_checkpoint
+
+
+def _env_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("environment (CoverageConfig fields)")
+    group.add_argument("--n-robots", type=int, default=None)
+    group.add_argument("--sensing-radius", type=float, default=None)
+    group.add_argument("--max-cycles", type=int, default=None)
+    group.add_argument("--n-peaks", type=int, default=None)
+    group.add_argument("--init-spread", type=float, default=None)
+
+
+def _env_config(args: argparse.Namespace) -> CoverageConfig:
+    fields = {name: getattr(args, name) for name in ("n_robots", "sensing_radius", "max_cycles", "n_peaks", "init_spread")}
+    return CoverageConfig.from_kwargs(**{k: v for k, v in fields.items() if v is not None})
+
+
+def _train_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("training")
+    defaults = TrainConfig()
+    group.add_argument("--epochs", type=int, default=defaults.epochs)
+    group.add_argument("--batch-size", type=int, default=defaults.batch_size)
+    group.add_argument("--lr", type=float, default=defaults.lr)
+    group.add_argument("--val-fraction", type=float, default=defaults.val_fraction)
+    group.add_argument("--seed", type=int, default=defaults.seed)
+    group.add_argument("--threads", type=int, default=None)
+    group.add_argument("--log", type=Path, default=None, help="CSV log of every epoch")
+    group.add_argument("--tensorboard", type=Path, default=None, help="TensorBoard log folder (optional)")
+
+
+def _train_config(args: argparse.Namespace) -> TrainConfig:
+    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, val_fraction=args.val_fraction,
+                       seed=args.seed, threads=args.threads)
+
+
+def _dataset_config(folders: list[Path]) -> CoverageConfig:
+    configs = [json.loads((Path(f) / MANIFEST).read_text())["config"] for f in folders]
+    if any(c != configs[0] for c in configs[1:]):
+        raise SystemExit("the dataset folders were generated with different environment configs")
+    return CoverageConfig.from_json(configs[0])
+
+
+def _data_summary(folders: list[Path], data: dict) -> dict:
+    return {"folders": [str(f) for f in folders], "episodes": int(len(data["seeds"])),
+            "samples": int(data["features"].shape[0] * data["features"].shape[1]),
+            "seeds": [int(data["seeds"].min()), int(data["seeds"].max())]}
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(prog="python -m imitation", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    gen = commands.add_parser("generate", help="expert rollouts into a sharded dataset (resumable)")
+    gen.add_argument("--out", type=Path, required=True)
+    gen.add_argument("--episodes", type=int, required=True)
+    gen.add_argument("--shard-size", type=int, default=50)
+    gen.add_argument("--first-seed", type=int, default=0)
+    gen.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    gen.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                     help="run on Ray: no ADDRESS starts a local instance, else ray.init(address=ADDRESS)")
+    gen.add_argument("--expert-runs", type=int, default=16, help="M, random starts of the expert")
+    _env_arguments(gen)
+
+    train = commands.add_parser("train", help="behaviour cloning")
+    train.add_argument("--data", type=Path, nargs="+", required=True)
+    train.add_argument("--out", type=Path, required=True, help="checkpoint path (.pt)")
+    train.add_argument("--k-hops", type=int, default=2)
+    train.add_argument("--width", type=int, default=64)
+    train.add_argument("--layers", type=int, default=2)
+    train.add_argument("--edge-scale", type=float, default=GNNConfig().edge_scale)
+    _train_arguments(train)
+
+    dag = commands.add_parser("dagger", help="DAgger rounds starting from a checkpoint")
+    dag.add_argument("--data", type=Path, nargs="+", required=True, help="expert datasets to aggregate with")
+    dag.add_argument("--init", type=Path, required=True, help="checkpoint to start from")
+    dag.add_argument("--out", type=Path, required=True, help="checkpoint path (.pt)")
+    dag.add_argument("--rounds", type=int, default=3)
+    dag.add_argument("--episodes-per-round", type=int, default=500)
+    dag.add_argument("--first-seed", type=int, default=1_000_000, help="seeds of the rollouts (keep apart from data)")
+    dag.add_argument("--rollouts", type=Path, default=None, help="where to keep the relabelled rollouts")
+    _train_arguments(dag)
+
+    args = parser.parse_args(argv)
+    command = "python -m imitation " + shlex.join(argv)
+    if args.command == "generate":
+        manifest = generate(args.out, _env_config(args), args.episodes, args.shard_size, args.first_seed,
+                            expert={"n_runs": args.expert_runs}, workers=args.workers,
+                            ray_address=args.ray or None, use_ray=args.ray is not None)
+        print(f"{manifest['episodes']} episodes in {args.out}")
+    elif args.command == "train":
+        env_config = _dataset_config(args.data)
+        data = load(args.data)
+        architecture = GNNConfig(k_hops=args.k_hops, width=args.width, layers=args.layers, edge_scale=args.edge_scale)
+        result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
+        save_checkpoint(args.out, result.model,
+                        checkpoint_metadata(env_config, _data_summary(args.data, data), result, _train_config(args), command))
+        print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
+    else:
+        env_config = _dataset_config(args.data)
+        data = load(args.data)
+        model, metadata = load_checkpoint(args.init)
+        rollouts = args.rollouts or args.out.with_suffix(".rollouts")
+        result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
+                                rollouts, _train_config(args))
+        extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training")}
+        save_checkpoint(args.out, result.model,
+                        checkpoint_metadata(env_config, _data_summary(args.data, data), result, _train_config(args), command, extra))
+        print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,229 @@
+"""Behaviour cloning and DAgger for the GNN controller.
+
+`train_bc` fits `CoverageGNN` to expert labels with the paper's MSE loss
+E ||u^G(x; G) - u^E||² (Adam, lr 1e-4 by default as in the paper), holds out whole episodes for
+validation, keeps the best-validation weights, logs every epoch to CSV (and TensorBoard if asked)
+and is seeded. `dagger` goes beyond the paper: it rolls out the current GNN, relabels the visited
+states with the expert, aggregates them with the data so far and retrains.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from coverage_env.config import CoverageConfig
+from imitation.dataset import load, rollout, save_aggregate
+from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, save_checkpoint, shift_operator
+
+
+@dataclass
+class TrainConfig:
+    """Hyperparameters of behaviour cloning."""
+
+    epochs: int = 30
+    """Passes over the training split."""
+    batch_size: int = 256
+    """Graphs (time steps) per gradient step."""
+    lr: float = 1e-4
+    """Adam learning rate (the paper's)."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+    val_fraction: float = 0.1
+    """Fraction of episodes held out for validation."""
+    seed: int = 0
+    """Seeds the split, the initial weights and the batch order."""
+    threads: int | None = None
+    """torch CPU threads (None: torch's default)."""
+
+
+@dataclass
+class TrainResult:
+    """What `train_bc` returns: the best model and its training record."""
+
+    model: CoverageGNN
+    best_val_loss: float
+    best_epoch: int
+    history: list[dict] = field(default_factory=list)
+    seconds: float = 0.0
+    samples: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "best_val_loss": self.best_val_loss, "best_epoch": self.best_epoch, "seconds": round(self.seconds, 2),
+            "train_samples": self.samples, "epochs": len(self.history),
+            "final_train_loss": self.history[-1]["train_loss"] if self.history else None,
+        }
+
+
+def tensors(data: dict[str, np.ndarray], edge_scale: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
+    """Flatten episodes x steps into samples: features, shift operators, labels, episode ids."""
+    e, t, n = data["features"].shape[:3]
+    features = torch.from_numpy(data["features"].reshape(e * t, n, 3).astype(np.float32))
+    shift = shift_operator(data["adjacency"].reshape(e * t, n, n), data["positions"].reshape(e * t, n, 2), edge_scale)
+    labels = torch.from_numpy(data["actions"].reshape(e * t, n, 2).astype(np.float32))
+    episodes = np.repeat(np.arange(e), t)
+    return features, shift, labels, episodes
+
+
+def train_bc(
+    data: dict[str, np.ndarray],
+    architecture: GNNConfig | None = None,
+    config: TrainConfig | None = None,
+    model: CoverageGNN | None = None,
+    log_csv: Path | None = None,
+    tensorboard: Path | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Fit a GNN (a new one of `architecture`, or continue `model`) to the expert labels in `data`."""
+    config = config or TrainConfig()
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    model = model if model is not None else CoverageGNN(architecture or GNNConfig())
+    features, shift, labels, episodes = tensors(data, model.config.edge_scale)
+    n_episodes = int(episodes.max()) + 1
+    order = np.random.default_rng(config.seed).permutation(n_episodes)
+    n_val = int(round(config.val_fraction * n_episodes)) if n_episodes > 1 else 0
+    n_val = min(max(n_val, 1 if config.val_fraction > 0 and n_episodes > 1 else 0), n_episodes - 1)
+    val_mask = np.isin(episodes, order[:n_val])
+    train_index = torch.from_numpy(np.flatnonzero(~val_mask))
+    val_index = torch.from_numpy(np.flatnonzero(val_mask))
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    writer = _tensorboard(tensorboard)
+    log = _CsvLog(log_csv)
+    best = {"loss": math.inf, "epoch": -1, "state": None}
+    history = []
+    start = time.perf_counter()
+    bar = tqdm(range(config.epochs), desc="BC epochs", unit="epoch", disable=not progress)
+    for epoch in bar:
+        tick = time.perf_counter()
+        model.train()
+        permutation = train_index[torch.randperm(len(train_index), generator=generator)]
+        total = 0.0
+        for begin in range(0, len(permutation), config.batch_size):
+            batch = permutation[begin : begin + config.batch_size]
+            loss = _mse(model, features[batch], shift[batch], labels[batch])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += float(loss) * len(batch)
+        train_loss = total / max(len(permutation), 1)
+        seconds = time.perf_counter() - tick
+        val_loss = evaluate_loss(model, features, shift, labels, val_index) if len(val_index) else train_loss
+        row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "seconds": seconds,
+               "samples_per_s": len(permutation) / seconds}
+        history.append(row)
+        log.write(row)
+        if writer is not None:
+            writer.add_scalar("loss/train", train_loss, epoch)
+            writer.add_scalar("loss/val", val_loss, epoch)
+        if val_loss < best["loss"]:
+            best = {"loss": val_loss, "epoch": epoch, "state": {k: v.clone() for k, v in model.state_dict().items()}}
+        bar.set_postfix(train=f"{train_loss:.4f}", val=f"{val_loss:.4f}")
+    if best["state"] is not None:
+        model.load_state_dict(best["state"])
+    if writer is not None:
+        writer.close()
+    model.eval()
+    return TrainResult(model, best["loss"], best["epoch"], history, time.perf_counter() - start, len(train_index))
+
+
+def evaluate_loss(model: CoverageGNN, features, shift, labels, index: torch.Tensor, batch_size: int = 4096) -> float:
+    """Mean squared error of `model` on the samples `index`."""
+    model.eval()
+    total = 0.0
+    with torch.no_grad():
+        for begin in range(0, len(index), batch_size):
+            batch = index[begin : begin + batch_size]
+            total += float(_mse(model, features[batch], shift[batch], labels[batch])) * len(batch)
+    return total / len(index)
+
+
+def _mse(model: CoverageGNN, features, shift, labels) -> torch.Tensor:
+    return ((model(features, shift) - labels) ** 2).sum(-1).mean()
+
+
+def dagger(
+    model: CoverageGNN,
+    base_data: dict[str, np.ndarray],
+    env_config: CoverageConfig,
+    rounds: int,
+    episodes_per_round: int,
+    first_seed: int,
+    out: Path,
+    train_config: TrainConfig | None = None,
+    expert: dict | None = None,
+    progress: bool = True,
+) -> tuple[TrainResult, list[dict]]:
+    """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
+    expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything."""
+    from policies import ExpertPolicy
+
+    aggregate = {name: [array] for name, array in base_data.items()}
+    record = []
+    result = None
+    for round_index in range(rounds):
+        seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
+        visited = rollout(env_config, seeds, ExpertPolicy(**(expert or {})), driver=GNNPolicy(model))
+        save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config, {"dagger_round": round_index, **(expert or {})})
+        for name, array in visited.items():
+            aggregate[name].append(array)
+        merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}
+        result = train_bc(merged, config=train_config, model=model, progress=progress)
+        model = result.model
+        record.append({"round": round_index, "episodes": len(merged["seeds"]), **result.summary()})
+    return result, record
+
+
+def checkpoint_metadata(env_config: CoverageConfig, data_summary: dict, result: TrainResult, train_config: TrainConfig,
+                        command: str, extra: dict | None = None) -> dict:
+    """The metadata every shipped checkpoint carries."""
+    return {
+        "env_config": env_config.to_json(),
+        "data": data_summary,
+        "training": {**asdict(train_config), **result.summary()},
+        "command": command,
+        **(extra or {}),
+    }
+
+
+class _CsvLog:
+    def __init__(self, path: Path | None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.started = False
+
+    def write(self, row: dict) -> None:
+        if self.path is None:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a" if self.started else "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(row))
+            if not self.started:
+                writer.writeheader()
+            writer.writerow(row)
+        self.started = True
+
+
+def _tensorboard(folder: Path | None):
+    if folder is None:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as error:
+        raise ValueError("TensorBoard logging needs the tensorboard package: pip install tensorboard") from error
+    return SummaryWriter(str(folder))
+
+
+def load_many(folders: Sequence[Path | str]) -> dict[str, np.ndarray]:
+    """`imitation.dataset.load` over several folders."""
+    return load(list(folders))
