@@ -32,6 +32,10 @@ class Domain:
     mask: np.ndarray
     outline: np.ndarray
 
+    def __post_init__(self) -> None:
+        self.mask.flags.writeable = False
+        self.outline.flags.writeable = False
+
     @classmethod
     def rectangle(cls, width: float, length: float, resolution: float) -> "Domain":
         """The rectangle [0, width] x [0, length]."""

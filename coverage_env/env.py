@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -11,39 +10,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from coverage_env.config import CoverageConfig
-from coverage_env.density import GaussianMixture
-from coverage_env.domain import Domain
-from coverage_env.geometry import CellMoments, cell_moments
+from coverage_env.oracle import Oracle
 from coverage_env.sim import CoverageSim
 
 #: dtype kinds accepted as actions: bool, signed / unsigned integer, float (not str, object, complex).
 _NUMERIC_KINDS = "biuf"
-
-
-@dataclass(frozen=True)
-class Oracle:
-    """Privileged information about the current episode, for experts, evaluation and tests.
-
-    Attributes:
-        density: (nx, ny) φ on the raster, Σ φ h² = 1 (read-only copy).
-        domain: the `Domain` (origin, resolution, mask, outline).
-        mixture: the `GaussianMixture` that drew φ, or None for a user raster.
-        tables: (nx, ny + 1, 4) row tables of φ for `coverage_env.geometry.cell_moments`.
-    """
-
-    density: np.ndarray
-    domain: Domain
-    mixture: GaussianMixture | None
-    tables: np.ndarray
-
-    def cell_moments(self, positions: np.ndarray, sensing_radius: float = np.inf) -> CellMoments:
-        """Cell moments of any configurations (B, N, 2) or (N, 2) on this episode's density."""
-        return cell_moments(positions, self.tables[None], self.domain.origin, self.domain.resolution, sensing_radius)
-
-    def coverage_reward(self, positions: np.ndarray) -> np.ndarray | float:
-        """J(p) of configurations (B, N, 2) -> (B,), or of one (N, 2) -> float."""
-        reward = self.cell_moments(positions).reward
-        return float(reward) if np.ndim(reward) == 0 else reward
 
 
 class CoverageEnv(ParallelEnv):
@@ -253,14 +224,7 @@ class CoverageEnv(ParallelEnv):
 
     def oracle(self) -> Oracle:
         """The density, domain and mixture of the current episode (see `Oracle`)."""
-        mixture = None
-        if self.sim.means.shape[1]:
-            mixture = GaussianMixture(self.sim.means[0].copy(), self.sim.sigmas[0].copy(), self.sim.weights[0].copy())
-        density = self.sim.density[0].copy()
-        tables = self.sim.tables[0].copy()  # a copy: writing to the oracle must not change the episode
-        density.flags.writeable = False
-        tables.flags.writeable = False
-        return Oracle(density, self.sim.domain, mixture, tables)
+        return self.sim.oracle(0)
 
     def _observations(self) -> dict[str, Any]:
         features = self.sim.features()[0]

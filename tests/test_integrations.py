@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import coverage_env
+from coverage_env.wrappers import FixedShapeInfos
 
 ENV_ID = "coverage_env/Coverage-v0"
 
@@ -90,38 +91,6 @@ def _torchrl():
     return PettingZooWrapper, check_env_specs
 
 
-class TensorInfos:
-    """Builds a PettingZoo `BaseParallelWrapper` that keeps only the fixed-shape, numeric infos
-    ("mass", "centroid"). TorchRL turns every info value into a tensor of one fixed shape per
-    agent; see `test_torchrl_wrapper_raw_env`."""
-
-    KEEP = ("mass", "centroid")
-
-    @classmethod
-    def wrap(cls, env):
-        from pettingzoo.utils import BaseParallelWrapper
-
-        keep = cls.KEEP
-
-        class _Wrapper(BaseParallelWrapper):
-            def reset(self, seed=None, options=None):
-                obs, infos = self.env.reset(seed=seed, options=options)
-                return obs, self._strip(infos)
-
-            def step(self, actions):
-                obs, rewards, terms, truncs, infos = self.env.step(actions)
-                return obs, rewards, terms, truncs, self._strip(infos)
-
-            def state(self):
-                return self.env.state()
-
-            @staticmethod
-            def _strip(infos):
-                return {agent: {k: v for k, v in info.items() if k in keep} for agent, info in infos.items()}
-
-        return _Wrapper(env)
-
-
 _TORCHRL_INFO_REASON = (
     "torchrl 0.15 PettingZooWrapper._init_env makes an Unbounded spec of torch.as_tensor(value).shape "
     "for every info value and torch.stack()s the specs over the agent group, so every info value must "
@@ -134,7 +103,7 @@ _TORCHRL_INFO_REASON = (
     strict=True,
     raises=ValueError,
     reason=_TORCHRL_INFO_REASON + "'neighbours' is a list of agent-name strings -> ValueError 'too many dimensions "
-    "'str''. Workaround: TensorInfos.wrap (test_torchrl_check_env_specs).",
+    "'str''. Workaround: coverage_env.wrappers.FixedShapeInfos (test_torchrl_check_env_specs).",
 )
 def test_torchrl_wrapper_raw_env():
     PettingZooWrapper, check_env_specs = _torchrl()
@@ -153,12 +122,20 @@ def test_torchrl_wrapper_raw_env():
 def test_torchrl_wrapper_variable_shape_infos():
     PettingZooWrapper, check_env_specs = _torchrl()
 
-    class Displacements(TensorInfos):
-        KEEP = ("displacements",)
+    from pettingzoo.utils import BaseParallelWrapper
+
+    class DisplacementsOnly(BaseParallelWrapper):
+        def reset(self, seed=None, options=None):
+            observations, infos = self.env.reset(seed=seed, options=options)
+            return observations, {a: {"displacements": i["displacements"]} for a, i in infos.items()}
+
+        def step(self, actions):
+            *rest, infos = self.env.step(actions)
+            return (*rest, {a: {"displacements": i["displacements"]} for a, i in infos.items()})
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        env = PettingZooWrapper(env=Displacements.wrap(coverage_env.parallel_env()), use_mask=False)
+        env = PettingZooWrapper(env=DisplacementsOnly(coverage_env.parallel_env()), use_mask=False)
     check_env_specs(env)
 
 
@@ -170,7 +147,7 @@ def test_torchrl_check_env_specs(use_mask):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         env = PettingZooWrapper(
-            env=TensorInfos.wrap(coverage_env.parallel_env(max_cycles=8)), use_mask=use_mask, seed=0, return_state=True
+            env=FixedShapeInfos(coverage_env.parallel_env(max_cycles=8)), use_mask=use_mask, seed=0, return_state=True
         )
     assert list(env.group_map) == ["robot"] and env.group_map["robot"] == [f"robot_{i}" for i in range(10)]
     check_env_specs(env)
@@ -190,8 +167,20 @@ def test_torchrl_dict_observations():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         env = PettingZooWrapper(
-            env=TensorInfos.wrap(coverage_env.parallel_env(obs_mode="dict", n_robots=4, max_cycles=6)), use_mask=False
+            env=FixedShapeInfos(coverage_env.parallel_env(obs_mode="dict", n_robots=4, max_cycles=6)), use_mask=False
         )
     check_env_specs(env)
     td = env.rollout(8, break_when_any_done=False)
     assert td["robot", "observation", "neighbours"].shape == (8, 4, 6, 2)
+
+
+def test_fixed_shape_infos_match_the_raw_infos():
+    raw = coverage_env.parallel_env()
+    wrapped = FixedShapeInfos(coverage_env.parallel_env())
+    _, raw_infos = raw.reset(seed=4)
+    _, fixed = wrapped.reset(seed=4)
+    for agent, info in raw_infos.items():
+        rows = [raw.possible_agents.index(name) for name in info["neighbours"]]
+        assert np.flatnonzero(fixed[agent]["neighbour_mask"]).tolist() == sorted(rows)
+        np.testing.assert_array_equal(fixed[agent]["displacements"][rows], info["displacements"])
+        assert fixed[agent]["mass"] == info["mass"]
