@@ -129,9 +129,10 @@ def brute_force_errors(resolution: float, radius: float, seed: int) -> tuple[flo
 @pytest.mark.parametrize("seed", SEEDS)
 def test_matches_pixel_brute_force(seed, radius):
     # The tolerances. They hold for these seeds; over seeds 0..39 the largest errors seen
-    # were 1.7e-3 (mass), 1.4e-4 (J) and 0.057 (centroid, a cell of mass 0.012), all within the
-    # rigorous bound `boundary_pixel_mass`: the per-pixel labelling's own O(h) quantization where a
-    # cell edge runs along the pixel grid. The strict check of the kernel is test_matches_row_reference.
+    # were 1.7e-3 (mass), 1.4e-4 (J) and 0.057 (centroid, a cell of mass 0.012): the per-pixel
+    # labelling's own O(h) quantization where a cell edge runs along the pixel grid (the mass errors
+    # stay within the rigorous bound `boundary_pixel_mass`). The strict check of the kernel is
+    # test_matches_row_reference.
     mass, reward, centroid = brute_force_errors(0.1, radius, seed)
     assert mass <= 1e-3
     assert reward <= 1e-3
@@ -308,15 +309,15 @@ def test_coincident_robot_changes_nothing_for_the_others():
 
 @pytest.mark.xfail(strict=True, reason="kernel bug: a vertical bisector through a row centre "
                    "puts that row in both cells or in neither (k_low/k_high rounding)")
-@pytest.mark.parametrize("positions", [
-    [(0.0, 20.0), (1.5, 20.0)],  # bisector x = 0.75, centre of row 7: the row counts twice
-    [(1.0, 20.0), (1.3, 20.0), (1.6, 20.0), (1.9, 20.0)],  # row 17 (x = 1.75) is in no cell
-    [(1.0, 20.0), (2.0, 20.0 + 7e-15)],  # nearly vertical bisector on x = 1.5: half a row lost
+@pytest.mark.parametrize("positions, resolution", [
+    ([(0.0, 20.0), (1.5, 20.0)], 0.1),  # bisector x = 0.75, centre of row 7: the row counts twice
+    ([(1.0, 20.0), (1.3, 20.0), (1.6, 20.0), (1.9, 20.0)], 0.1),  # row 17 (x = 1.75) is in no cell
+    ([(1.0, 20.0), (2.0, 20.0 + 7e-15)], 0.2),  # nearly vertical bisector on row 7 (x = 1.5): half lost
 ], ids=["double", "missing", "nearly vertical"])
-def test_vertical_bisector_on_row_centre(positions):
-    for resolution in (0.1, 0.2):
-        m = moments(positions, uniform(resolution), INF)
-        assert m.mass_full.sum() == pytest.approx(1.0, abs=1e-6), (resolution, m.mass_full)
+def test_vertical_bisector_on_row_centre(positions, resolution):
+    assert on_row_centre_vertical_bisector(positions, resolution)
+    m = moments(positions, uniform(resolution), INF)
+    assert m.mass_full.sum() == pytest.approx(1.0, abs=1e-6), m.mass_full
 
 
 @pytest.mark.xfail(strict=True, reason="kernel bug: the interval integrals are differences of "

@@ -1,0 +1,110 @@
+"""Expert datasets, behaviour cloning, DAgger and checkpoints, in miniature (issue: imitation)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from benchmarks.evaluate import evaluate_env
+from coverage_env.config import CoverageConfig
+from imitation.dataset import ARRAYS, MANIFEST, DatasetError, generate, load
+from imitation.train import TrainConfig, checkpoint_metadata, dagger, train_bc
+from policies.gnn import GNNConfig, GNNPolicy, load_checkpoint, save_checkpoint
+
+SMALL = CoverageConfig(max_cycles=8)
+EXPERT = {"n_runs": 2, "max_iterations": 20}
+
+
+def _same(a: dict, b: dict) -> None:
+    for name in ARRAYS:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_pipeline_in_miniature(tmp_path):
+    manifest = generate(tmp_path / "data", SMALL, 6, shard_size=3, expert=EXPERT, workers=1, progress=False)
+    assert manifest["episodes"] == 6 and len(manifest["shards"]) == 2
+    data = load(tmp_path / "data")
+    assert data["features"].shape == (6, 8, 10, 3) and data["adjacency"].shape == (6, 8, 10, 10)
+    np.testing.assert_array_equal(data["seeds"], np.arange(6))
+    train = TrainConfig(epochs=2, batch_size=8, lr=1e-3)
+    result = train_bc(data, GNNConfig(k_hops=1), train, progress=False)
+    assert result.history[1]["train_loss"] < result.history[0]["train_loss"]
+    path = save_checkpoint(tmp_path / "model.pt", result.model,
+                           checkpoint_metadata(SMALL, {"episodes": 6}, result, train, "test"))
+    raw = torch.load(path, weights_only=True)
+    assert set(raw) == {"state_dict", "metadata_json"}
+    policy = GNNPolicy.from_checkpoint(path, expected_config=SMALL)
+    evaluation = evaluate_env(policy, SMALL, [100])
+    assert np.all(np.isfinite(evaluation.rewards))
+    with pytest.raises(ValueError):
+        load_checkpoint(path, expected_config=SMALL.replace(n_robots=5))
+
+
+def test_dagger_relabels_learner_states_and_aggregates(tmp_path):
+    generate(tmp_path / "data", SMALL, 3, shard_size=3, expert=EXPERT, workers=1, progress=False)
+    base = load(tmp_path / "data")
+    first = train_bc(base, GNNConfig(k_hops=1), TrainConfig(epochs=1, batch_size=8), progress=False)
+    result, rounds = dagger(first.model, base, SMALL, rounds=2, episodes_per_round=2, first_seed=50,
+                            out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8),
+                            expert=EXPERT, progress=False)
+    assert [r["episodes"] for r in rounds] == [5, 7]
+    visited = load(tmp_path / "rollouts" / "round-00")
+    np.testing.assert_array_equal(visited["seeds"], [50, 51])
+    assert np.isfinite(result.best_val_loss)
+
+
+def test_damaged_shard_is_refused_with_its_name(tmp_path):
+    generate(tmp_path, SMALL, 2, shard_size=1, expert=EXPERT, workers=1, progress=False)
+    shard = tmp_path / "shard-00001.npz"
+    payload = bytearray(shard.read_bytes())
+    payload[len(payload) // 2] ^= 0xFF
+    shard.write_bytes(bytes(payload))
+    with pytest.raises(DatasetError, match="shard-00001.npz"):
+        load(tmp_path)
+    manifest = generate(tmp_path, SMALL, 2, shard_size=1, expert=EXPERT, workers=1, progress=False)
+    assert manifest["episodes"] == 2
+    load(tmp_path)
+
+
+def test_generation_with_other_settings_in_the_same_folder_is_refused(tmp_path):
+    generate(tmp_path, SMALL, 1, shard_size=1, expert=EXPERT, workers=1, progress=False)
+    with pytest.raises(DatasetError, match="config"):
+        generate(tmp_path, SMALL.replace(n_robots=4), 1, shard_size=1, expert=EXPERT, workers=1, progress=False)
+
+
+def test_killed_generation_resumes_without_loss_or_duplicates(tmp_path):
+    folder = tmp_path / "killed"
+    command = [sys.executable, "-m", "imitation", "generate", "--out", str(folder), "--episodes", "6",
+               "--shard-size", "1", "--workers", "1", "--expert-runs", "2", "--max-cycles", "8"]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        manifest = folder / MANIFEST
+        if manifest.exists() and len(json.loads(manifest.read_text())["shards"]) >= 2:
+            break
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    partial = json.loads((folder / MANIFEST).read_text())
+    assert 2 <= partial["episodes"] < 6, "generation finished before it could be killed"
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    resumed = load(folder)
+    np.testing.assert_array_equal(resumed["seeds"], np.arange(6))
+    clean = tmp_path / "clean"
+    generate(clean, SMALL, 6, shard_size=1, expert={"n_runs": 2}, workers=1, progress=False)
+    _same(resumed, load(clean))
+
+
+def test_ray_backend_gives_the_same_data_as_the_local_one(tmp_path):
+    pytest.importorskip("ray")
+    generate(tmp_path / "local", SMALL, 4, shard_size=2, expert=EXPERT, workers=2, progress=False)
+    generate(tmp_path / "ray", SMALL, 4, shard_size=2, expert=EXPERT, use_ray=True, progress=False)
+    _same(load(tmp_path / "local"), load(tmp_path / "ray"))
