@@ -17,6 +17,10 @@ Algorithm (DESIGN.md, "The kernel"):
    piecewise-constant φ; the x-moments take φ constant across the pixel row (the ∫(x - p_x)²
    term adds the row's own variance h²/12, which makes uniform densities exact).
 
+A vertical bisector (robots at equal y) decides the rows exactly at its x by the lower-index tie
+rule. A row interval carrying less than 1e-12 of its row's mass is dropped: its moments would be
+differences of prefix sums below their rounding, i.e. noise.
+
 Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
 integrals, independent of the raster's extent along y.
 
@@ -39,6 +43,10 @@ _COLUMNS = 7
 _BOX_TAG = -1
 _MARGIN_DIAMETERS = 100.0
 _EDGE_TOLERANCE = 1e-9
+_ROW_SLACK = 1e-6
+# A row interval holding less than this fraction of its row's mass is below the rounding of the
+# prefix tables (its moments would be noise) and is dropped.
+_NEGLIGIBLE = 1e-12
 
 
 @dataclass(frozen=True)
@@ -181,18 +189,22 @@ def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
     by_ = np.empty(capacity)
     bt_ = np.empty(capacity, dtype=np.int64)
     distance = np.empty(n)  # squared
-    # Per robot: the rows its cell spans and the bisectors bounding it on a row at x, as
-    # y <= intercept + slope * x (upper) or y >= intercept + slope * x (lower).
+    owner = np.arange(n)  # lowest index at the same position
+    for i in range(n):
+        for j in range(i):
+            if p[j, 0] == p[i, 0] and p[j, 1] == p[i, 1]:
+                owner[i] = owner[j]
+                break
+    # Per robot: the rows its cell may span, and its active bisectors with neighbour j, as the
+    # midpoint (mid_x, mid_y) and direction (dx, dy) = p_j - p_i.
     k_low = np.zeros(n, dtype=np.int64)
     k_high = np.full(n, -1, dtype=np.int64)
-    intercept = np.empty((n, n))
-    slope = np.empty((n, n))
-    upper = np.empty((n, n), dtype=np.bool_)
-    n_sloped = np.zeros(n, dtype=np.int64)
+    bisectors = np.empty((n, n, 4))
+    others = np.empty((n, n), dtype=np.int64)
+    n_active = np.zeros(n, dtype=np.int64)
     for i in range(n):
         px = p[i, 0]
         py = p[i, 1]
-        loses_tie = False
         for j in range(n):
             distance[j] = (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2
         order = np.argsort(distance)
@@ -213,7 +225,6 @@ def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
                 continue
             if distance[j] == 0.0:
                 adjacency[i, j] = True
-                loses_tie = loses_tie or j < i
                 continue
             if 0.25 * distance[j] >= reach:
                 break
@@ -233,8 +244,8 @@ def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
                 nxt = k + 1 if k + 1 < count else 0
                 if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
                     adjacency[i, tag] = True
-        if loses_tie:
-            continue
+        if owner[i] != i:
+            continue  # a coincident robot with a lower index owns the cell
         count = _clip(ax_, ay_, at_, count, -1.0, 0.0, -x0, _BOX_TAG, bx_, by_, bt_)
         count = _clip(bx_, by_, bt_, count, 1.0, 0.0, x1, _BOX_TAG, ax_, ay_, at_)
         count = _clip(ax_, ay_, at_, count, 0.0, -1.0, -y0, _BOX_TAG, bx_, by_, bt_)
@@ -249,31 +260,80 @@ def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
             j = at_[k]
             if j < 0:
                 continue
-            dx = p[j, 0] - px
-            dy = p[j, 1] - py
-            if dy == 0.0:
+            j = owner[j]  # coincident robots give one bisector; ties are decided by its owner
+            seen = False
+            for a in range(n_active[i]):
+                seen = seen or others[i, a] == j
+            if seen:
                 continue
-            c = n_sloped[i]
-            intercept[i, c] = (dx * (px + 0.5 * dx) + dy * (py + 0.5 * dy)) / dy
-            slope[i, c] = -dx / dy
-            upper[i, c] = dy > 0.0
-            n_sloped[i] = c + 1
-        k_low[i] = max(0, int(np.ceil((x_low - x0) / h - 0.5)))
-        k_high[i] = min(nx - 1, int(np.floor((x_high - x0) / h - 0.5)))
-    for i in range(n):
-        for j in range(i + 1, n):
-            linked = adjacency[i, j] or adjacency[j, i]
-            adjacency[i, j] = linked
-            adjacency[j, i] = linked
-    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, slope, upper, n_sloped, out)
+            c = n_active[i]
+            others[i, c] = j
+            bisectors[i, c, 0] = 0.5 * (px + p[j, 0])
+            bisectors[i, c, 1] = 0.5 * (py + p[j, 1])
+            bisectors[i, c, 2] = p[j, 0] - px
+            bisectors[i, c, 3] = p[j, 1] - py
+            n_active[i] = c + 1
+        # Widened so that rounding never drops a row; the bisectors decide each row exactly.
+        slack = _ROW_SLACK * h
+        k_low[i] = max(0, int(np.ceil((x_low - slack - x0) / h - 0.5)))
+        k_high[i] = min(nx - 1, int(np.floor((x_high + slack - x0) / h - 0.5)))
+    _link_coincident(owner, adjacency)
+    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, out)
 
 
 @numba.njit(cache=True)
-def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, slope, upper, n_sloped, out):
+def _link_coincident(owner, adjacency):
+    """Symmetrize the graph; robots at one position share their neighbours and are linked."""
+    n = owner.shape[0]
+    for i in range(n):
+        if owner[i] != i:
+            for k in range(n):
+                adjacency[owner[i], k] = adjacency[owner[i], k] or adjacency[i, k]
+    for i in range(n):
+        for j in range(i + 1, n):
+            linked = adjacency[i, j] or adjacency[j, i] or owner[i] == owner[j]
+            adjacency[i, j] = linked
+            adjacency[j, i] = linked
+    for i in range(n):
+        if owner[i] != i:
+            for k in range(n):
+                if k != i:
+                    shared = adjacency[owner[i], k] or k == owner[i]
+                    adjacency[i, k] = shared
+                    adjacency[k, i] = shared
+        adjacency[i, i] = False
+
+
+@numba.njit(cache=True)
+def _row_interval(i, xc, y0, y1, bisectors, others, n_active):
+    """The interval [low, high] of robot i's cell on the row at x = xc (empty if low >= high)."""
+    low = y0
+    high = y1
+    for a in range(n_active[i]):
+        mid_x = bisectors[i, a, 0]
+        mid_y = bisectors[i, a, 1]
+        dx = bisectors[i, a, 2]
+        dy = bisectors[i, a, 3]
+        if dy == 0.0:
+            side = dx * (xc - mid_x)
+            if side > 0.0 or (side == 0.0 and others[i, a] < i):
+                return y0, y0  # the row lies beyond (or, on a tie, is owned across) a vertical bisector
+            continue
+        bound = mid_y - (dx / dy) * (xc - mid_x)
+        if dy > 0.0:
+            high = min(high, bound)
+        else:
+            low = max(low, bound)
+    return low, high
+
+
+@numba.njit(cache=True)
+def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, out):
     """Accumulate every cell's moments row by row (row-major, so each row's table stays cached)."""
     n = p.shape[0]
     inv_h = 1.0 / h
     limited = radius < np.inf
+    last_edge = table.shape[1] - 1
     acc = np.zeros((n, _COLUMNS))
     first = table.shape[0]
     last = -1
@@ -284,17 +344,11 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, s
     for k in range(first, last + 1):
         xc = x0 + (k + 0.5) * h
         row = table[k]
+        negligible = _NEGLIGIBLE * row[last_edge, 0]
         for i in range(n):
             if k < k_low[i] or k > k_high[i]:
                 continue
-            low = y0
-            high = y1
-            for a in range(n_sloped[i]):
-                bound = intercept[i, a] + slope[i, a] * xc
-                if upper[i, a]:
-                    high = min(high, bound)
-                else:
-                    low = max(low, bound)
+            low, high = _row_interval(i, xc, y0, y1, bisectors, others, n_active)
             if not low < high:
                 continue
             px = p[i, 0]
@@ -302,6 +356,8 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, s
             a0, a1, a2 = _row_integrals(row, low, y0, h, inv_h)
             b0, b1, b2 = _row_integrals(row, high, y0, h, inv_h)
             m0 = b0 - a0
+            if m0 <= negligible:
+                continue
             m1 = b1 - a1
             m2 = b2 - a2
             ddx = xc - px
@@ -316,9 +372,10 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, intercept, s
                 if d_low < d_high:
                     c0, c1, _ = _row_integrals(row, d_low, y0, h, inv_h)
                     e0, e1, _ = _row_integrals(row, d_high, y0, h, inv_h)
-                    acc[i, _MASS] += e0 - c0
-                    acc[i, _CX] += xc * (e0 - c0)
-                    acc[i, _CY] += e1 - c1
+                    if e0 - c0 > negligible:
+                        acc[i, _MASS] += e0 - c0
+                        acc[i, _CX] += xc * (e0 - c0)
+                        acc[i, _CY] += e1 - c1
     for i in range(n):
         if not limited:
             acc[i, _MASS] = acc[i, _MASS_FULL]

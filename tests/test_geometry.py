@@ -307,8 +307,6 @@ def test_coincident_robot_changes_nothing_for_the_others():
         assert b.adjacency[2, 4] and b.adjacency[4, 2]
 
 
-@pytest.mark.xfail(strict=True, reason="kernel bug: a vertical bisector through a row centre "
-                   "puts that row in both cells or in neither (k_low/k_high rounding)")
 @pytest.mark.parametrize("positions, resolution", [
     ([(0.0, 20.0), (1.5, 20.0)], 0.1),  # bisector x = 0.75, centre of row 7: the row counts twice
     ([(1.0, 20.0), (1.3, 20.0), (1.6, 20.0), (1.9, 20.0)], 0.1),  # row 17 (x = 1.75) is in no cell
@@ -320,18 +318,20 @@ def test_vertical_bisector_on_row_centre(positions, resolution):
     assert m.mass_full.sum() == pytest.approx(1.0, abs=1e-6), m.mass_full
 
 
-@pytest.mark.xfail(strict=True, reason="kernel bug: the interval integrals are differences of "
-                   "row prefix sums, so a cell whose mass is below their rounding (~1e-16 of the "
-                   "row's mass) gets a centroid made of rounding noise, far outside the cell")
 def test_centroid_of_negligible_mass():
-    # default config (5 peaks, r = 2): a robot far from every peak still has a centroid in its disk
+    # default config (5 peaks, r = 2) with robots spread over the whole box: cells whose mass is
+    # below the prefix tables' rounding are reported empty (c = p), never as rounding noise
     setup = mixture(0.1, 0)
-    p = np.array([[1.0, 10.0], [7.0, 10.0]])
+    p = np.array([[x, y] for x in (1.0, 7.0) for y in np.arange(2.0, 40.0, 4.0)])
     m = moments(p, setup, 2.0)
-    assert 0 < m.mass[0] < 1e-30
-    reference = pixel_moments(p, setup[1], setup[0], 2.0)[1]
-    assert np.linalg.norm(m.centroid[0] - p[0]) <= 2.0, m.centroid[0]  # got (0.27, 74.5)
-    np.testing.assert_allclose(m.centroid, reference, atol=0.1)
+    reference_mass, reference_centroid = pixel_moments(p, setup[1], setup[0], 2.0)[:2]
+    assert (reference_mass < 1e-15).any() and (reference_mass > 1e-3).any()
+    empty = m.mass == 0.0
+    assert np.all(reference_mass[empty] < 1e-12)
+    np.testing.assert_array_equal(m.centroid[empty], p[empty])
+    assert np.all(np.linalg.norm(m.centroid - p, axis=-1) <= 2.0 + 1e-9)
+    sizeable = reference_mass >= 1e-6
+    np.testing.assert_allclose(m.centroid[sizeable], reference_centroid[sizeable], atol=0.05)
 
 
 # ---------------------------------------------------------------------------- neighbour graph
@@ -440,8 +440,6 @@ def test_coincident_points_are_linked():
         assert np.all(m.mass_full[group[1:]] == 0) and m.mass_full[group[0]] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="kernel bug: a robot coincident with a lower index is not "
-                   "linked to the twins of its neighbours (ties in the bisector order)")
 def test_two_coincident_groups():
     # two pairs of coincident robots: every robot is a Voronoi neighbour of every other
     a, b = (1.0706549710120896, 20.71831906078981), (2.6470602463335164, 36.360440536755696)
@@ -524,7 +522,6 @@ def test_properties(configuration):
     p, radius, seed = configuration
     setup = mixture(0.2, seed)
     domain, phi, _ = setup
-    assume(not on_row_centre_vertical_bisector(p, domain.resolution))
     m = moments(p, setup, radius)
     assert np.all(m.mass >= 0) and np.all(m.mass_full >= 0)
     assert m.mass_full.sum() == pytest.approx(1.0, abs=1e-6)
