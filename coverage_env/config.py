@@ -15,7 +15,7 @@ import numpy as np
 
 #: Radius of the disk the robots start in. Chosen so that Lloyd's limited-range law covers
 #: 40-50 % of the peaks at t = 64 (paper: 45 %); see README "Calibration of init_spread".
-CALIBRATED_INIT_SPREAD = 4.0
+CALIBRATED_INIT_SPREAD = 4.5
 
 REWARD_MODES = ("coverage", "delta")
 OBS_MODES = ("paper", "dict")
