@@ -47,6 +47,8 @@ _ROW_SLACK = 1e-6
 # A row interval holding less than this fraction of its row's mass is below the rounding of the
 # prefix tables (its moments would be noise) and is dropped.
 _NEGLIGIBLE = 1e-12
+# N x rows from which one configuration alone is spread over threads.
+_LARGE_CONFIGURATION = 8192
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,10 @@ def cell_moments(
         raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
     out = np.empty((batch, n_robots, _COLUMNS))
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
-    kernel = _batch_parallel if batch >= 4 else _batch_serial
+    if batch == 1 and n_robots * tables.shape[1] >= _LARGE_CONFIGURATION:
+        kernel = _single_large
+    else:
+        kernel = _batch_parallel if batch >= 4 else _batch_serial
     kernel(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
            float(sensing_radius), out, adjacency)
     moments = CellMoments(
@@ -174,111 +179,153 @@ def _row_integrals(row, y, y0, h, inv_h):
 
 
 @numba.njit(cache=True)
-def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
+def _owners(p):
+    """For every robot, the lowest index at exactly the same position."""
     n = p.shape[0]
-    nx = table.shape[0]
-    x1 = x0 + nx * h
-    y1 = y0 + (table.shape[1] - 1) * h
-    margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0)
-    tolerance = _EDGE_TOLERANCE * (x1 - x0 + y1 - y0)
-    capacity = n + 12
-    ax_ = np.empty(capacity)
-    ay_ = np.empty(capacity)
-    at_ = np.empty(capacity, dtype=np.int64)
-    bx_ = np.empty(capacity)
-    by_ = np.empty(capacity)
-    bt_ = np.empty(capacity, dtype=np.int64)
-    distance = np.empty(n)  # squared
-    owner = np.arange(n)  # lowest index at the same position
+    owner = np.arange(n)
     for i in range(n):
         for j in range(i):
             if p[j, 0] == p[i, 0] and p[j, 1] == p[i, 1]:
                 owner[i] = owner[j]
                 break
-    # Per robot: the rows its cell may span, and its active bisectors with neighbour j, as the
-    # midpoint (mid_x, mid_y) and direction (dx, dy) = p_j - p_i.
+    return owner
+
+
+@numba.njit(cache=True)
+def _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, ax_, ay_, at_, bx_, by_, bt_,
+          k_low, k_high, bisectors, others, n_active, adjacency):
+    """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`), the rows it may span
+    and its active bisectors inside the raster's bounds, stored as the midpoint (mid_x, mid_y)
+    and direction (dx, dy) = p_j - p_i."""
+    n = p.shape[0]
+    margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0)
+    tolerance = _EDGE_TOLERANCE * (x1 - x0 + y1 - y0)
+    px = p[i, 0]
+    py = p[i, 1]
+    for j in range(n):
+        distance[j] = (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2
+    order = np.argsort(distance)
+    ax_[0] = x0 - margin
+    ay_[0] = y0 - margin
+    ax_[1] = x1 + margin
+    ay_[1] = y0 - margin
+    ax_[2] = x1 + margin
+    ay_[2] = y1 + margin
+    ax_[3] = x0 - margin
+    ay_[3] = y1 + margin
+    for k in range(4):
+        at_[k] = _BOX_TAG
+    count = 4
+    reach = np.inf  # squared distance from p_i to the cell's farthest vertex
+    for j in order:
+        if j == i:
+            continue
+        if distance[j] == 0.0:
+            adjacency[i, j] = True
+            continue
+        if 0.25 * distance[j] >= reach:
+            break
+        dx = p[j, 0] - px
+        dy = p[j, 1] - py
+        bound = dx * (px + 0.5 * dx) + dy * (py + 0.5 * dy)
+        count = _clip(ax_, ay_, at_, count, dx, dy, bound, j, bx_, by_, bt_)
+        ax_, bx_ = bx_, ax_
+        ay_, by_ = by_, ay_
+        at_, bt_ = bt_, at_
+        reach = 0.0
+        for k in range(count):
+            reach = max(reach, (ax_[k] - px) ** 2 + (ay_[k] - py) ** 2)
+    for k in range(count):
+        tag = at_[k]
+        if tag >= 0:
+            nxt = k + 1 if k + 1 < count else 0
+            if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
+                adjacency[i, tag] = True
+    if owner[i] != i:
+        return  # a coincident robot with a lower index owns the cell
+    count = _clip(ax_, ay_, at_, count, -1.0, 0.0, -x0, _BOX_TAG, bx_, by_, bt_)
+    count = _clip(bx_, by_, bt_, count, 1.0, 0.0, x1, _BOX_TAG, ax_, ay_, at_)
+    count = _clip(ax_, ay_, at_, count, 0.0, -1.0, -y0, _BOX_TAG, bx_, by_, bt_)
+    count = _clip(bx_, by_, bt_, count, 0.0, 1.0, y1, _BOX_TAG, ax_, ay_, at_)
+    if count == 0:
+        return
+    x_low = np.inf
+    x_high = -np.inf
+    for k in range(count):
+        x_low = min(x_low, ax_[k])
+        x_high = max(x_high, ax_[k])
+        j = at_[k]
+        if j < 0:
+            continue
+        j = owner[j]  # coincident robots give one bisector; ties are decided by its owner
+        seen = False
+        for a in range(n_active[i]):
+            seen = seen or others[i, a] == j
+        if seen:
+            continue
+        c = n_active[i]
+        others[i, c] = j
+        bisectors[i, c, 0] = 0.5 * (px + p[j, 0])
+        bisectors[i, c, 1] = 0.5 * (py + p[j, 1])
+        bisectors[i, c, 2] = p[j, 0] - px
+        bisectors[i, c, 3] = p[j, 1] - py
+        n_active[i] = c + 1
+    # Widened so that rounding never drops a row; the bisectors decide each row exactly.
+    slack = _ROW_SLACK * h
+    k_low[i] = max(0, int(np.ceil((x_low - slack - x0) / h - 0.5)))
+    k_high[i] = min(nx - 1, int(np.floor((x_high + slack - x0) / h - 0.5)))
+
+
+@numba.njit(cache=True)
+def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
+    n = p.shape[0]
+    nx = table.shape[0]
+    x1 = x0 + nx * h
+    y1 = y0 + (table.shape[1] - 1) * h
+    owner = _owners(p)
     k_low = np.zeros(n, dtype=np.int64)
     k_high = np.full(n, -1, dtype=np.int64)
     bisectors = np.empty((n, n, 4))
     others = np.empty((n, n), dtype=np.int64)
     n_active = np.zeros(n, dtype=np.int64)
+    capacity = n + 12
+    buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
+               np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
+    distance = np.empty(n)
     for i in range(n):
-        px = p[i, 0]
-        py = p[i, 1]
-        for j in range(n):
-            distance[j] = (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2
-        order = np.argsort(distance)
-        ax_[0] = x0 - margin
-        ay_[0] = y0 - margin
-        ax_[1] = x1 + margin
-        ay_[1] = y0 - margin
-        ax_[2] = x1 + margin
-        ay_[2] = y1 + margin
-        ax_[3] = x0 - margin
-        ay_[3] = y1 + margin
-        for k in range(4):
-            at_[k] = _BOX_TAG
-        count = 4
-        reach = np.inf  # squared distance from p_i to the cell's farthest vertex
-        for j in order:
-            if j == i:
-                continue
-            if distance[j] == 0.0:
-                adjacency[i, j] = True
-                continue
-            if 0.25 * distance[j] >= reach:
-                break
-            dx = p[j, 0] - px
-            dy = p[j, 1] - py
-            bound = dx * (px + 0.5 * dx) + dy * (py + 0.5 * dy)
-            count = _clip(ax_, ay_, at_, count, dx, dy, bound, j, bx_, by_, bt_)
-            ax_, bx_ = bx_, ax_
-            ay_, by_ = by_, ay_
-            at_, bt_ = bt_, at_
-            reach = 0.0
-            for k in range(count):
-                reach = max(reach, (ax_[k] - px) ** 2 + (ay_[k] - py) ** 2)
-        for k in range(count):
-            tag = at_[k]
-            if tag >= 0:
-                nxt = k + 1 if k + 1 < count else 0
-                if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
-                    adjacency[i, tag] = True
-        if owner[i] != i:
-            continue  # a coincident robot with a lower index owns the cell
-        count = _clip(ax_, ay_, at_, count, -1.0, 0.0, -x0, _BOX_TAG, bx_, by_, bt_)
-        count = _clip(bx_, by_, bt_, count, 1.0, 0.0, x1, _BOX_TAG, ax_, ay_, at_)
-        count = _clip(ax_, ay_, at_, count, 0.0, -1.0, -y0, _BOX_TAG, bx_, by_, bt_)
-        count = _clip(bx_, by_, bt_, count, 0.0, 1.0, y1, _BOX_TAG, ax_, ay_, at_)
-        if count == 0:
-            continue
-        x_low = np.inf
-        x_high = -np.inf
-        for k in range(count):
-            x_low = min(x_low, ax_[k])
-            x_high = max(x_high, ax_[k])
-            j = at_[k]
-            if j < 0:
-                continue
-            j = owner[j]  # coincident robots give one bisector; ties are decided by its owner
-            seen = False
-            for a in range(n_active[i]):
-                seen = seen or others[i, a] == j
-            if seen:
-                continue
-            c = n_active[i]
-            others[i, c] = j
-            bisectors[i, c, 0] = 0.5 * (px + p[j, 0])
-            bisectors[i, c, 1] = 0.5 * (py + p[j, 1])
-            bisectors[i, c, 2] = p[j, 0] - px
-            bisectors[i, c, 3] = p[j, 1] - py
-            n_active[i] = c + 1
-        # Widened so that rounding never drops a row; the bisectors decide each row exactly.
-        slack = _ROW_SLACK * h
-        k_low[i] = max(0, int(np.ceil((x_low - slack - x0) / h - 0.5)))
-        k_high[i] = min(nx - 1, int(np.floor((x_high + slack - x0) / h - 0.5)))
+        _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, *buffers, k_low, k_high, bisectors, others, n_active,
+              adjacency)
     _link_coincident(owner, adjacency)
-    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, out)
+    acc = np.zeros((n, _COLUMNS))
+    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, 0, nx, acc)
+    _finish(p, h, radius, acc, out)
+
+
+@numba.njit(cache=True, parallel=True)
+def _one_large_configuration(p, table, x0, y0, h, radius, out, adjacency):
+    """`_one_configuration` with its robots and rows spread over threads (one big configuration)."""
+    n = p.shape[0]
+    nx = table.shape[0]
+    x1 = x0 + nx * h
+    y1 = y0 + (table.shape[1] - 1) * h
+    owner = _owners(p)
+    k_low = np.zeros(n, dtype=np.int64)
+    k_high = np.full(n, -1, dtype=np.int64)
+    bisectors = np.empty((n, n, 4))
+    others = np.empty((n, n), dtype=np.int64)
+    n_active = np.zeros(n, dtype=np.int64)
+    capacity = n + 12
+    for i in numba.prange(n):
+        _cell(i, p, nx, x0, y0, x1, y1, h, owner, np.empty(n), np.empty(capacity), np.empty(capacity),
+              np.empty(capacity, dtype=np.int64), np.empty(capacity), np.empty(capacity),
+              np.empty(capacity, dtype=np.int64), k_low, k_high, bisectors, others, n_active, adjacency)
+    _link_coincident(owner, adjacency)
+    chunks = min(numba.get_num_threads(), nx)
+    partial = np.zeros((chunks, n, _COLUMNS))
+    for c in numba.prange(chunks):
+        _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active,
+                        c * nx // chunks, (c + 1) * nx // chunks, partial[c])
+    _finish(p, h, radius, partial.sum(axis=0), out)
 
 
 @numba.njit(cache=True)
@@ -328,19 +375,19 @@ def _row_interval(i, xc, y0, y1, bisectors, others, n_active):
 
 
 @numba.njit(cache=True)
-def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, out):
-    """Accumulate every cell's moments row by row (row-major, so each row's table stays cached)."""
+def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, row_start, row_stop, acc):
+    """Add the moments of every cell over rows [row_start, row_stop) to `acc`, row by row
+    (row-major, so each row's table stays cached)."""
     n = p.shape[0]
     inv_h = 1.0 / h
     limited = radius < np.inf
     last_edge = table.shape[1] - 1
-    acc = np.zeros((n, _COLUMNS))
-    first = table.shape[0]
-    last = -1
+    first = row_stop
+    last = row_start - 1
     for i in range(n):
         if k_low[i] <= k_high[i]:
-            first = min(first, k_low[i])
-            last = max(last, k_high[i])
+            first = min(first, max(k_low[i], row_start))
+            last = max(last, min(k_high[i], row_stop - 1))
     for k in range(first, last + 1):
         xc = x0 + (k + 0.5) * h
         row = table[k]
@@ -376,7 +423,13 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, o
                         acc[i, _MASS] += e0 - c0
                         acc[i, _CX] += xc * (e0 - c0)
                         acc[i, _CY] += e1 - c1
-    for i in range(n):
+
+
+@numba.njit(cache=True)
+def _finish(p, h, radius, acc, out):
+    """Turn accumulated row sums into masses, centroids (p where empty) and costs."""
+    limited = radius < np.inf
+    for i in range(p.shape[0]):
         if not limited:
             acc[i, _MASS] = acc[i, _MASS_FULL]
             acc[i, _CX] = acc[i, _CX_FULL]
@@ -399,3 +452,8 @@ def _batch_serial(positions, slots, tables, x0, y0, h, radius, out, adjacency):
 def _batch_parallel(positions, slots, tables, x0, y0, h, radius, out, adjacency):
     for b in numba.prange(positions.shape[0]):
         _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, out[b], adjacency[b])
+
+
+@numba.njit(cache=True)
+def _single_large(positions, slots, tables, x0, y0, h, radius, out, adjacency):
+    _one_large_configuration(positions[0], tables[slots[0]], x0, y0, h, radius, out[0], adjacency[0])

@@ -545,3 +545,25 @@ def test_properties(configuration):
     pixel_mass = pixel_moments(p, phi, domain, radius)[0]
     bound = boundary_pixel_mass(p, phi, domain, radius)
     assert np.all(np.abs(m.mass - pixel_mass) <= bound + 1e-12), (np.abs(m.mass - pixel_mass), bound)
+
+
+def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel():
+    from coverage_env import geometry
+
+    domain = Domain.rectangle(64.0, 64.0, 0.125)
+    rng = np.random.default_rng(5)
+    phi = density.GaussianMixture.random(domain, 8, (3.0, 8.0), rng).rasterize(domain)
+    tables = density.row_tables(phi, domain)[None]
+    positions = domain.sample(rng, 24)
+    positions[3] = positions[7]
+    assert len(positions) * domain.shape[0] >= geometry._LARGE_CONFIGURATION
+    for radius in (INF, 6.0):
+        fast = geometry.cell_moments(positions, tables, domain.origin, domain.resolution, radius)
+        out = np.empty((1, len(positions), 7))
+        adjacency = np.zeros((1, len(positions), len(positions)), dtype=bool)
+        geometry._batch_serial(positions[None], np.zeros(1, np.int64), tables, 0.0, 0.0, domain.resolution,
+                               radius, out, adjacency)
+        np.testing.assert_allclose(fast.mass, out[0, :, 0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(fast.cost, out[0, :, 6], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(fast.centroid, out[0, :, 1:3], rtol=1e-12)
+        np.testing.assert_array_equal(fast.adjacency, adjacency[0])
