@@ -107,12 +107,40 @@ def expert_1024_seconds(repeats: int) -> tuple[float, str]:
     return median_seconds(plan, repeats), "s, 1024x1024, N=32, 32 Gaussians, 10 tries x 100 iterations (target <= 0.25)"
 
 
+def data_generation_episodes_per_second(repeats: int) -> tuple[float, str]:
+    import tempfile
+
+    from imitation.dataset import generate
+
+    episodes = 200
+
+    def run() -> None:
+        with tempfile.TemporaryDirectory() as folder:
+            generate(folder, CoverageConfig(), episodes, shard_size=50, progress=False)
+
+    seconds = median_seconds(run, max(1, repeats // 2))
+    return episodes / seconds, f"expert episodes/s, paper config, {episodes} episodes, all cores (target >= 20)"
+
+
+def bc_training_samples_per_second(repeats: int) -> tuple[float, str]:
+    from imitation.dataset import rollout
+    from imitation.train import TrainConfig, train_bc
+    from policies.gnn import GNNConfig
+
+    data = rollout(CoverageConfig(), list(range(100)), ExpertPolicy(n_runs=2, max_iterations=10))
+    result = train_bc(data, GNNConfig(k_hops=2), TrainConfig(epochs=repeats + 1, val_fraction=0.0), progress=False)
+    rates = [row["samples_per_s"] for row in result.history[1:]]
+    return statistics.median(rates), "samples/s, BC training, K=2, batch 256, CPU (target >= 70,000)"
+
+
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "env_step": env_steps_per_second,
     "sim_batched": sim_robot_steps_per_second,
     "kernel_1024": kernel_1024_ms,
     "expert_plan": expert_plan_ms,
     "expert_1024": expert_1024_seconds,
+    "data_generation": data_generation_episodes_per_second,
+    "bc_training": bc_training_samples_per_second,
 }
 
 
