@@ -13,6 +13,12 @@ COMMANDS = {
     "baselines": "benchmarks.baselines",
     "perf": "benchmarks.perf",
     "calibrate": "benchmarks.calibrate",
+    "exp1": "benchmarks.experiments",
+    "exp2": "benchmarks.experiments",
+    "exp3": "benchmarks.experiments",
+    "exp4": "benchmarks.experiments",
+    "qualitative": "benchmarks.experiments",
+    "all": "benchmarks.experiments",
 }
 
 

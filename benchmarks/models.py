@@ -33,8 +33,8 @@ from typing import Any
 from coverage_env.config import CoverageConfig
 from imitation.dataset import generate, load
 from imitation.train import TrainConfig, checkpoint_metadata, train_bc
-from policies.gnn import GNNConfig, GNNPolicy, available_checkpoints, load_checkpoint, save_checkpoint
-from policies.gnn import CHECKPOINT_DIR
+import policies.gnn as gnn
+from policies.gnn import GNNConfig, GNNPolicy, save_checkpoint
 
 
 @dataclass(frozen=True)
@@ -155,7 +155,8 @@ class ModelCache:
         self.folder = Path(folder)
         self.use_shipped = use_shipped
         self.progress = progress
-        self.shipped_dir = Path(CHECKPOINT_DIR if shipped_dir is None else shipped_dir)
+        self.shipped_dir = None if shipped_dir is None else Path(shipped_dir)
+        """Where the shipped checkpoints are (None: `policies.gnn.CHECKPOINT_DIR`, read at use)."""
         self._resolved: dict[str, ResolvedModel] = {}
 
     def resolve(self, spec: ModelSpec) -> ResolvedModel:
@@ -194,18 +195,15 @@ class ModelCache:
         return ResolvedModel(spec, policy, "trained", path, f"{spec.tag}-{spec.key}", note)
 
     def _shipped(self, spec: ModelSpec) -> tuple[ResolvedModel | None, str]:
+        """`GNNPolicy.pretrained(spec.shipped)` if it exists and was trained in `spec.env` with K hops."""
         name = spec.shipped
-        if name not in available_checkpoints(self.shipped_dir):
-            return None, f"shipped checkpoint {name!r} is not installed in {self.shipped_dir}"
-        path = self.shipped_dir / f"{name}.pt"
         try:
-            model, metadata = load_checkpoint(path, expected_config=spec.env)
+            policy = GNNPolicy.pretrained(name, directory=self.shipped_dir, expected_config=spec.env)
         except ValueError as error:
-            return None, f"shipped checkpoint {name!r} does not match this experiment ({error})"
-        if model.config.k_hops != spec.k_hops:
-            return None, f"shipped checkpoint {name!r} has K={model.config.k_hops}, expected K={spec.k_hops}"
-        policy = GNNPolicy(model)
-        policy.metadata = metadata
+            return None, f"shipped checkpoint {name!r} not usable here ({error})"
+        if policy.model.config.k_hops != spec.k_hops:
+            return None, f"shipped checkpoint {name!r} has K={policy.model.config.k_hops}, expected K={spec.k_hops}"
+        path = Path(gnn.CHECKPOINT_DIR if self.shipped_dir is None else self.shipped_dir) / f"{name}.pt"
         identity = f"shipped:{name}:{_file_digest(path)}"
         return ResolvedModel(spec, policy, "shipped", path, identity, f"shipped checkpoint {name!r}"), ""
 
