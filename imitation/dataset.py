@@ -169,14 +169,16 @@ def generate(
     expert = dict(expert or {})
     specs = shard_specs(n_episodes, shard_size, first_seed)
     manifest = _open_manifest(folder, config, shard_size, first_seed, expert, n_episodes)
-    done = {int(k) for k in manifest["shards"]}
+    done = {int(k) for k, entry in manifest["shards"].items() if entry.get("seeds") == _seed_range(specs, int(k))}
     todo = [spec for spec in specs if spec.index not in done]
     bar = tqdm(total=n_episodes, initial=n_episodes - sum(len(s.seeds) for s in todo), desc="expert episodes",
                unit="ep", disable=not progress)
 
     def record(index: int, digest: str) -> None:
         spec = specs[index]
-        manifest["shards"][str(index)] = {"file": spec.filename, "episodes": len(spec.seeds), "sha256": digest}
+        manifest["shards"][str(index)] = {
+            "file": spec.filename, "episodes": len(spec.seeds), "seeds": _seed_range(specs, index), "sha256": digest,
+        }
         manifest["episodes"] = sum(entry["episodes"] for entry in manifest["shards"].values())
         write_json_atomic(folder / MANIFEST, manifest)
         bar.update(len(spec.seeds))
@@ -188,6 +190,13 @@ def generate(
         _run_locally(jobs, workers, record)
     bar.close()
     return manifest
+
+
+def _seed_range(specs: list[ShardSpec], index: int) -> list[int] | None:
+    """[first, last + 1) of shard `index`'s seeds, or None when the dataset has no such shard."""
+    if index >= len(specs):
+        return None
+    return [specs[index].seeds[0], specs[index].seeds[-1] + 1]
 
 
 def _run_locally(jobs: list[tuple], workers: int | None, record: Callable[[int, str], None]) -> None:
@@ -285,9 +294,10 @@ def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: Co
     folder.mkdir(parents=True, exist_ok=True)
     spec = ShardSpec(0, tuple(int(s) for s in arrays["seeds"]))
     digest = write_shard(folder, spec, arrays)
+    seeds = [int(arrays["seeds"].min()), int(arrays["seeds"].max()) + 1]
     manifest = {
         "config": config.to_json(), "shard_size": len(spec.seeds), "first_seed": int(spec.seeds[0]),
-        "expert": note, "shards": {"0": {"file": spec.filename, "episodes": len(spec.seeds), "sha256": digest}},
+        "expert": note, "shards": {"0": {"file": spec.filename, "episodes": len(spec.seeds), "seeds": seeds, "sha256": digest}},
         "episodes": len(spec.seeds), "requested_episodes": len(spec.seeds), "arrays": list(ARRAYS),
         "version": coverage_env.__version__,
     }

@@ -108,3 +108,10 @@ def test_ray_backend_gives_the_same_data_as_the_local_one(tmp_path):
     generate(tmp_path / "local", SMALL, 4, shard_size=2, expert=EXPERT, workers=2, progress=False)
     generate(tmp_path / "ray", SMALL, 4, shard_size=2, expert=EXPERT, use_ray=True, progress=False)
     _same(load(tmp_path / "local"), load(tmp_path / "ray"))
+
+
+def test_growing_a_dataset_completes_its_short_last_shard(tmp_path):
+    generate(tmp_path, SMALL, 3, shard_size=2, expert=EXPERT, workers=1, progress=False)
+    manifest = generate(tmp_path, SMALL, 4, shard_size=2, expert=EXPERT, workers=1, progress=False)
+    assert manifest["episodes"] == 4
+    np.testing.assert_array_equal(load(tmp_path)["seeds"], np.arange(4))
