@@ -8,9 +8,11 @@ look-ups, exact for the piecewise-constant φ.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from coverage_env.domain import Domain
@@ -42,7 +44,7 @@ class GaussianMixture:
         gx = np.exp(-0.5 * ((x[None, :] - self.means[:, :1]) / self.sigmas[:, None]) ** 2)
         gy = np.exp(-0.5 * ((y[None, :] - self.means[:, 1:]) / self.sigmas[:, None]) ** 2)
         scale = self.weights / (2.0 * np.pi * self.sigmas**2)
-        raw = np.einsum("k,kx,ky->xy", scale, gx, gy)
+        raw = (scale[:, None] * gx).T @ gy
         return normalize(raw, domain)
 
 
@@ -64,13 +66,28 @@ def row_tables(phi: np.ndarray, domain: Domain) -> np.ndarray:
     """(nx, ny + 1, 4) row tables: [..., j, p] for p < 3 is the integral along the row of y^p φ
     from the row's start to pixel edge j; [..., j, 3] is φ on pixel j (0 past the last pixel).
     The four values a look-up needs share one cache line."""
-    h = domain.resolution
-    nx, ny = phi.shape
-    edges = domain.origin[1] + np.arange(ny + 1) * h
+    phi = np.ascontiguousarray(phi, dtype=np.float64)
+    return _fill_tables(phi, _pixel_moments(domain.origin[1], domain.resolution, phi.shape[1]))
+
+
+@functools.lru_cache(maxsize=16)
+def _pixel_moments(y0: float, h: float, ny: int) -> np.ndarray:
+    """(ny, 3): ∫ y^p dy over each pixel of a row, p = 0, 1, 2."""
+    edges = y0 + np.arange(ny + 1) * h
     lo, hi = edges[:-1], edges[1:]
+    moments = np.stack([(hi ** (p + 1) - lo ** (p + 1)) / (p + 1) for p in range(3)], axis=-1)
+    moments.flags.writeable = False
+    return moments
+
+
+@numba.njit(cache=True)
+def _fill_tables(phi, moments):
+    nx, ny = phi.shape
     tables = np.zeros((nx, ny + 1, 4))
-    for power in range(3):
-        per_pixel = phi * ((hi ** (power + 1) - lo ** (power + 1)) / (power + 1))[None, :]
-        np.cumsum(per_pixel, axis=1, out=tables[:, 1:, power])
-    tables[:, :ny, 3] = phi
+    for k in range(nx):
+        for j in range(ny):
+            value = phi[k, j]
+            for p in range(3):
+                tables[k, j + 1, p] = tables[k, j, p] + value * moments[j, p]
+            tables[k, j, 3] = value
     return tables

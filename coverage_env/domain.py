@@ -8,6 +8,7 @@ may only stand on inside pixels, so a non-convex room behaves exactly as drawn o
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -110,7 +111,7 @@ class Domain:
         """Area of the inside pixels."""
         return float(self.mask.sum()) * self.resolution**2
 
-    @property
+    @functools.cached_property
     def is_box(self) -> bool:
         """True when every pixel is inside: motion is then a plain clip to the bounds."""
         return bool(self.mask.all())
@@ -126,6 +127,8 @@ class Domain:
         points = np.asarray(points, dtype=float)
         x0, y0, x1, y1 = self.bounds
         in_box = (points[..., 0] >= x0) & (points[..., 0] <= x1) & (points[..., 1] >= y0) & (points[..., 1] <= y1)
+        if self.is_box:
+            return in_box
         safe = np.where(in_box[..., None], points, self.origin)
         nx, ny = self.shape
         u = (safe[..., 0] - self.origin[0]) / self.resolution
@@ -148,13 +151,17 @@ class Domain:
 
     def sample(self, rng: np.random.Generator, count: int) -> np.ndarray:
         """`count` points uniform over the inside pixels."""
-        inside = np.flatnonzero(self.mask.ravel())
+        inside = self._inside_pixels
         picks = inside[rng.integers(0, len(inside), size=count)]
         ix, iy = np.unravel_index(picks, self.shape)
         offsets = rng.random((count, 2))
         x = self.origin[0] + (ix + offsets[:, 0]) * self.resolution
         y = self.origin[1] + (iy + offsets[:, 1]) * self.resolution
         return np.stack([x, y], axis=-1)
+
+    @functools.cached_property
+    def _inside_pixels(self) -> np.ndarray:
+        return np.flatnonzero(self.mask.ravel())
 
     def to_json(self) -> dict[str, Any]:
         """JSON-friendly form; `from_json` inverts it."""

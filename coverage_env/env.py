@@ -229,7 +229,7 @@ class CoverageEnv(ParallelEnv):
     def _observations(self) -> dict[str, Any]:
         features = self.sim.features()[0]
         if self.config.obs_mode == "paper":
-            return {agent: features[self._index[agent]] for agent in self.agents}
+            return dict(zip(self.possible_agents, features))
         k = self.config.max_neighbours
         adjacency = self.sim.moments.adjacency[0]
         positions = self.sim.positions[0]
@@ -251,21 +251,19 @@ class CoverageEnv(ParallelEnv):
         positions = self.sim.positions[0]
         sources, targets = np.nonzero(moments.adjacency[0])
         displacements = positions[targets] - positions[sources]
-        starts = np.searchsorted(sources, np.arange(self.config.n_robots + 1))
+        starts = np.searchsorted(sources, np.arange(self.config.n_robots + 1)).tolist()
+        names = [self.possible_agents[j] for j in targets.tolist()]
         masses = moments.mass[0].tolist()
         centroids = moments.centroid[0].copy()
-        names = self.possible_agents
-        infos = {}
-        for agent in self.agents:
-            i = self._index[agent]
-            begin, end = starts[i], starts[i + 1]
-            infos[agent] = {
-                "neighbours": [names[j] for j in targets[begin:end].tolist()],
-                "displacements": displacements[begin:end],
+        return {
+            agent: {
+                "neighbours": names[starts[i] : starts[i + 1]],
+                "displacements": displacements[starts[i] : starts[i + 1]],
                 "mass": masses[i],
                 "centroid": centroids[i],
             }
-        return infos
+            for i, agent in enumerate(self.possible_agents)
+        }
 
     def _check_agent(self, agent: str) -> None:
         if agent not in self._index:

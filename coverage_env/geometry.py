@@ -102,8 +102,9 @@ def cell_moments(
     batch, n_robots = positions.shape[:2]
     if slots is None:
         slots = np.zeros(batch, dtype=np.int64) if tables.shape[0] == 1 else np.arange(batch, dtype=np.int64)
-    slots = np.ascontiguousarray(slots, dtype=np.int64)
-    if len(slots) != batch or slots.min() < 0 or slots.max() >= tables.shape[0]:
+    else:
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
+    if len(slots) != batch or (slots.size and (slots.min() < 0 or slots.max() >= tables.shape[0])):
         raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
     out = np.empty((batch, n_robots, _COLUMNS))
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)

@@ -61,6 +61,11 @@ class CoverageSim:
         self.weights = np.zeros((b, k))
         self.rngs = [np.random.default_rng() for _ in range(b)]
         self.fixed_density = None if config.density is None else normalize(config.density, self.domain)
+        x0, y0, x1, y1 = self.domain.bounds
+        self._feature_bounds = (
+            np.array([-(x1 - x0), -(y1 - y0), 0.0], dtype=np.float32),
+            np.array([x1 - x0, y1 - y0, 1.0], dtype=np.float32),
+        )
         self.moments: CellMoments | None = None
         self.reward = np.zeros(b)
         self.previous_reward = np.zeros(b)
@@ -184,16 +189,16 @@ class CoverageSim:
 
     def features(self) -> np.ndarray:
         """(B, N, 3) float32 node features [p - c(r), m(r)], clipped to `feature_bounds`."""
-        low, high = self.feature_bounds()
-        feats = np.concatenate([self.positions - self.moments.centroid, self.moments.mass[..., None]], axis=-1)
-        return np.clip(feats, low, high).astype(np.float32)
+        low, high = self._feature_bounds
+        feats = np.empty(self.positions.shape[:2] + (3,), dtype=np.float32)
+        np.subtract(self.positions, self.moments.centroid, out=feats[..., :2], casting="same_kind")
+        feats[..., 2] = self.moments.mass
+        return np.clip(feats, low, high, out=feats)
 
     def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of one robot's features: |p - c| within the domain's extent, m in [0, 1]."""
-        x0, y0, x1, y1 = self.domain.bounds
-        high = np.array([x1 - x0, y1 - y0, 1.0], dtype=np.float32)
-        low = np.array([-(x1 - x0), -(y1 - y0), 0.0], dtype=np.float32)
-        return low, high
+        low, high = self._feature_bounds
+        return low.copy(), high.copy()
 
     def truncated(self) -> np.ndarray:
         """(B,) bool: the episode has reached `max_cycles`."""
@@ -226,6 +231,6 @@ class CoverageSim:
 
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
     """Scale each action (..., 2) down to norm `max_speed` where it is longer."""
-    norms = np.sqrt(np.einsum("...i,...i->...", actions, actions))[..., None]
+    norms = np.hypot(actions[..., 0], actions[..., 1])
     scale = np.minimum(1.0, max_speed / np.maximum(norms, 1e-300))
-    return actions * scale
+    return actions * scale[..., None]

@@ -207,9 +207,16 @@ def _run_locally(jobs: list[tuple], workers: int | None, record: Callable[[int, 
         return
     import multiprocessing
 
-    with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+    # Each worker runs its kernels on one thread: the processes already fill the cores.
+    with multiprocessing.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_single_threaded) as pool:
         for index, digest in pool.imap_unordered(_star_generate, jobs):
             record(index, digest)
+
+
+def _single_threaded() -> None:
+    import numba
+
+    numba.set_num_threads(1)
 
 
 def _star_generate(job: tuple) -> tuple[int, str]:
