@@ -10,8 +10,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from benchmarks.baselines import write_results
 from benchmarks.evaluate import evaluate
 from coverage_env.config import CoverageConfig
@@ -44,18 +42,23 @@ def run(args: argparse.Namespace) -> None:
 
 
 def draw_episode(policies: dict, config: CoverageConfig, seed: int, path: Path) -> None:
-    """Final frames of one episode per controller, side by side."""
-    import imageio.v3 as iio
+    """The last frame of one episode (same seed) per controller, one panel each."""
+    import matplotlib
 
-    frames = []
-    for policy in policies.values():
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(policies), 1, figsize=(12, 1.6 * len(policies)), squeeze=False)
+    for axis, (name, policy) in zip(axes[:, 0], policies.items()):
         env = CoverageEnv(render_mode="rgb_array", config=config)
         observations, infos = env.reset(seed=seed)
         policy.reset(env)
         while env.agents:
             observations, _, _, _, infos = env.step(policy.act(observations, infos))
-        frames.append(env.render())
+        axis.imshow(env.render())
+        axis.set_title(f"{name}: final configuration (x down, y to the right; circles: sensing disks)", fontsize=9)
+        axis.axis("off")
         env.close()
-    height = max(frame.shape[0] for frame in frames)
-    padded = [np.pad(f, ((0, height - f.shape[0]), (0, 8), (0, 0)), constant_values=255) for f in frames]
-    iio.imwrite(path, np.concatenate(padded, axis=1))
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
