@@ -106,6 +106,11 @@ def main(argv: list[str] | None = None) -> None:
     dag.add_argument("--episodes-per-round", type=int, default=500)
     dag.add_argument("--first-seed", type=int, default=1_000_000, help="seeds of the rollouts (keep apart from data)")
     dag.add_argument("--rollouts", type=Path, default=None, help="where to keep the relabelled rollouts")
+    dag.add_argument("--beta", type=float, default=0.0,
+                     help="round i drives with the expert with probability beta^(i+1) (default 0: the GNN alone)")
+    dag.add_argument("--validation-episodes", type=int, default=0,
+                     help="score every round by mean final J on this many held-out episodes and keep the best")
+    dag.add_argument("--validation-first-seed", type=int, default=2_000_000)
     _train_arguments(dag)
 
     args = parser.parse_args(argv)
@@ -128,8 +133,9 @@ def main(argv: list[str] | None = None) -> None:
         data = load(args.data)
         model, metadata = load_checkpoint(args.init)
         rollouts = args.rollouts or args.out.with_suffix(".rollouts")
+        validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
         result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
-                                rollouts, _train_config(args))
+                                rollouts, _train_config(args), beta=args.beta, validation_seeds=validation)
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training")}
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, _data_summary(args.data, data), result, _train_config(args), command, extra))

@@ -9,6 +9,7 @@ states with the expert, aggregates them with the data so far and retrains.
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import time
@@ -21,6 +22,7 @@ import torch
 from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig
+from coverage_env.sim import CoverageSim
 from imitation.dataset import load, rollout, save_aggregate
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, save_checkpoint, shift_operator
 
@@ -163,26 +165,79 @@ def dagger(
     out: Path,
     train_config: TrainConfig | None = None,
     expert: dict | None = None,
+    beta: float = 0.0,
+    validation_seeds: Sequence[int] = (),
     progress: bool = True,
 ) -> tuple[TrainResult, list[dict]]:
     """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
-    expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything."""
+    expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything.
+
+    In round i (from 0) each environment step is driven by the expert with probability
+    beta^(i+1), else by the GNN (beta = 0: the GNN alone). With `validation_seeds`, every round's
+    model and the initial one are scored by their mean final J on those episodes (keep them apart
+    from training and test seeds) and the best is returned; otherwise the last round's.
+    """
     from policies import ExpertPolicy
 
     aggregate = {name: [array] for name, array in base_data.items()}
     record = []
-    result = None
+    result = TrainResult(model, math.nan, -1)
+    best_reward = final_reward(GNNPolicy(model), env_config, validation_seeds) if validation_seeds else -math.inf
+    best = (copy.deepcopy(model), result)
     for round_index in range(rounds):
         seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
-        visited = rollout(env_config, seeds, ExpertPolicy(**(expert or {})), driver=GNNPolicy(model))
-        save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config, {"dagger_round": round_index, **(expert or {})})
+        labeler = ExpertPolicy(**(expert or {}))
+        share = beta ** (round_index + 1) if beta > 0 else 0.0
+        driver = MixedDriver(labeler, GNNPolicy(model), share, seed=round_index)
+        visited = rollout(env_config, seeds, labeler, driver=driver)
+        save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config,
+                       {"dagger_round": round_index, "expert_share": share, **(expert or {})})
         for name, array in visited.items():
             aggregate[name].append(array)
         merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}
         result = train_bc(merged, config=train_config, model=model, progress=progress)
         model = result.model
-        record.append({"round": round_index, "episodes": len(merged["seeds"]), **result.summary()})
-    return result, record
+        entry = {"round": round_index, "episodes": len(merged["seeds"]), "expert_share": share, **result.summary()}
+        if validation_seeds:
+            entry["validation_final_reward"] = final_reward(GNNPolicy(model), env_config, validation_seeds)
+            if entry["validation_final_reward"] > best_reward:
+                best_reward, best = entry["validation_final_reward"], (copy.deepcopy(model), result)
+        else:
+            best = (model, result)
+        record.append(entry)
+    best_model, best_result = best
+    best_result.model = best_model
+    return best_result, record
+
+
+class MixedDriver:
+    """Drives each environment, at each step, with the expert's action with probability `share`,
+    else with the learner's (both follow the batched policy protocol; the expert is already reset
+    as the labeler)."""
+
+    def __init__(self, expert: Any, learner: Any, share: float, seed: int = 0) -> None:
+        self.expert, self.learner, self.share = expert, learner, share
+        self.rng = np.random.default_rng(seed)
+
+    def reset_batch(self, sim: Any) -> None:
+        self.learner.reset_batch(sim)
+
+    def act_batch(self, sim: Any) -> np.ndarray:
+        learned = self.learner.act_batch(sim)
+        if self.share <= 0:
+            return learned
+        chosen = self.rng.random(sim.n_envs) < self.share
+        return np.where(chosen[:, None, None], self.expert.act_batch(sim), learned)
+
+
+def final_reward(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> float:
+    """Mean coverage reward J at the end of one episode per seed, driven by `policy`."""
+    sim = CoverageSim(env_config, n_envs=len(seeds))
+    sim.reset(seeds=list(seeds))
+    policy.reset_batch(sim)
+    while not sim.truncated().all():
+        sim.step(policy.act_batch(sim))
+    return float(sim.reward.mean())
 
 
 def checkpoint_metadata(env_config: CoverageConfig, data_summary: dict, result: TrainResult, train_config: TrainConfig,

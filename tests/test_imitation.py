@@ -115,3 +115,19 @@ def test_growing_a_dataset_completes_its_short_last_shard(tmp_path):
     manifest = generate(tmp_path, SMALL, 4, shard_size=2, expert=EXPERT, workers=1, progress=False)
     assert manifest["episodes"] == 4
     np.testing.assert_array_equal(load(tmp_path)["seeds"], np.arange(4))
+
+
+def test_dagger_with_expert_mixing_keeps_the_round_with_the_best_validation_reward(tmp_path):
+    from imitation.train import final_reward
+
+    generate(tmp_path / "data", SMALL, 3, shard_size=3, expert=EXPERT, workers=1, progress=False)
+    base = load(tmp_path / "data")
+    first = train_bc(base, GNNConfig(k_hops=1), TrainConfig(epochs=1, batch_size=8), progress=False)
+    validation = [70, 71]
+    initial_reward = final_reward(GNNPolicy(first.model), SMALL, validation)
+    result, rounds = dagger(first.model, base, SMALL, rounds=2, episodes_per_round=2, first_seed=50,
+                            out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8, lr=1e-2),
+                            expert=EXPERT, beta=0.5, validation_seeds=validation, progress=False)
+    assert [r["expert_share"] for r in rounds] == [0.5, 0.25]
+    best = max([initial_reward] + [r["validation_final_reward"] for r in rounds])
+    assert final_reward(GNNPolicy(result.model), SMALL, validation) == pytest.approx(best, rel=1e-9)
