@@ -174,8 +174,9 @@ def dagger(
 
     In round i (from 0) each environment step is driven by the expert with probability
     beta^(i+1), else by the GNN (beta = 0: the GNN alone). With `validation_seeds`, every round's
-    model and the initial one are scored by their mean final J on those episodes (keep them apart
-    from training and test seeds) and the best is returned; otherwise the last round's.
+    model and the initial one (recorded as round -1) are scored by their mean final J on those
+    episodes (keep them apart from training and test seeds) and the best is returned; otherwise
+    the last round's.
     """
     from policies import ExpertPolicy
 
@@ -184,6 +185,8 @@ def dagger(
     result = TrainResult(model, math.nan, -1)
     best_reward = final_reward(GNNPolicy(model), env_config, validation_seeds) if validation_seeds else -math.inf
     best = (copy.deepcopy(model), result)
+    if validation_seeds:
+        record.append({"round": -1, "episodes": len(base_data["seeds"]), "validation_final_reward": best_reward})
     for round_index in range(rounds):
         seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
         labeler = ExpertPolicy(**(expert or {}))

@@ -128,6 +128,7 @@ def test_dagger_with_expert_mixing_keeps_the_round_with_the_best_validation_rewa
     result, rounds = dagger(first.model, base, SMALL, rounds=2, episodes_per_round=2, first_seed=50,
                             out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8, lr=1e-2),
                             expert=EXPERT, beta=0.5, validation_seeds=validation, progress=False)
-    assert [r["expert_share"] for r in rounds] == [0.5, 0.25]
-    best = max([initial_reward] + [r["validation_final_reward"] for r in rounds])
+    assert rounds[0] == {"round": -1, "episodes": 3, "validation_final_reward": initial_reward}
+    assert [r["expert_share"] for r in rounds[1:]] == [0.5, 0.25]
+    best = max(r["validation_final_reward"] for r in rounds)
     assert final_reward(GNNPolicy(result.model), SMALL, validation) == pytest.approx(best, rel=1e-9)
