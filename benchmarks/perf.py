@@ -112,7 +112,7 @@ def data_generation_episodes_per_second(repeats: int) -> tuple[float, str]:
 
     from imitation.dataset import generate
 
-    episodes = 200
+    episodes = 600  # enough that starting the worker processes (a few seconds) is amortized
 
     def run() -> None:
         with tempfile.TemporaryDirectory() as folder:
