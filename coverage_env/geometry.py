@@ -278,17 +278,20 @@ def _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, ax_, ay_, at_, bx_, by_,
 
 
 @numba.njit(cache=True)
+def _cell_arrays(n):
+    """Per robot: first and last row, active bisectors, their robots, and how many there are."""
+    return (np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64), np.empty((n, n, 4)),
+            np.empty((n, n), dtype=np.int64), np.zeros(n, dtype=np.int64))
+
+
+@numba.njit(cache=True)
 def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
     n = p.shape[0]
     nx = table.shape[0]
     x1 = x0 + nx * h
     y1 = y0 + (table.shape[1] - 1) * h
     owner = _owners(p)
-    k_low = np.zeros(n, dtype=np.int64)
-    k_high = np.full(n, -1, dtype=np.int64)
-    bisectors = np.empty((n, n, 4))
-    others = np.empty((n, n), dtype=np.int64)
-    n_active = np.zeros(n, dtype=np.int64)
+    k_low, k_high, bisectors, others, n_active = _cell_arrays(n)
     capacity = n + 12
     buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
                np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
@@ -310,11 +313,7 @@ def _one_large_configuration(p, table, x0, y0, h, radius, out, adjacency):
     x1 = x0 + nx * h
     y1 = y0 + (table.shape[1] - 1) * h
     owner = _owners(p)
-    k_low = np.zeros(n, dtype=np.int64)
-    k_high = np.full(n, -1, dtype=np.int64)
-    bisectors = np.empty((n, n, 4))
-    others = np.empty((n, n), dtype=np.int64)
-    n_active = np.zeros(n, dtype=np.int64)
+    k_low, k_high, bisectors, others, n_active = _cell_arrays(n)
     capacity = n + 12
     for i in numba.prange(n):
         _cell(i, p, nx, x0, y0, x1, y1, h, owner, np.empty(n), np.empty(capacity), np.empty(capacity),
