@@ -61,10 +61,11 @@ def write_results(results: Mapping[str, Evaluation], out: Path, title: str) -> N
 
 def format_table(summary: Mapping[str, Mapping[str, float]]) -> str:
     """A plain-text table of mean/median final J and peaks covered."""
-    lines = [f"{'controller':<14}{'mean J':>10}{'median J':>10}{'peaks %':>9}{'episodes':>10}"]
+    width = max(14, 2 + max(len(name) for name in summary))
+    lines = [f"{'controller':<{width}}{'mean J':>10}{'median J':>10}{'peaks %':>9}{'episodes':>10}"]
     for name, row in summary.items():
         lines.append(
-            f"{name:<14}{row['mean_final_reward']:>10.2f}{row['median_final_reward']:>10.2f}"
+            f"{name:<{width}}{row['mean_final_reward']:>10.2f}{row['median_final_reward']:>10.2f}"
             f"{100 * row['mean_final_peaks_covered']:>9.1f}{row['episodes']:>10d}"
         )
     return "\n".join(lines)

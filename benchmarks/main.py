@@ -1,14 +1,20 @@
 """`python -m benchmarks main`: the README's main job.
 
-Evaluates the shipped K = 2 GNN (`GNNPolicy.pretrained("paper-k2")`), Lloyd's algorithm and the
-clairvoyant expert on the paper config from identical starts, prints the table, writes the
-results and figures, and a picture of one episode of each controller.
+Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning, and
+``"paper-k2-dagger"``), Lloyd's algorithm and the clairvoyant expert on the paper config from
+identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
+fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians); writes
+the results (`comparison.json` among them), the figures and a picture of one episode of each
+controller.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
+
+import numpy as np
 
 from benchmarks.baselines import write_results
 from benchmarks.evaluate import evaluate
@@ -24,10 +30,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def controllers() -> dict:
-    """Lloyd, the shipped K = 2 GNN and the expert."""
+    """Lloyd, the shipped K = 2 GNNs (behaviour cloning, and after DAgger) and the expert."""
     from policies.gnn import GNNPolicy
 
-    return {"Lloyd": LloydPolicy(), "GNN (K=2)": GNNPolicy.pretrained("paper-k2"), "Expert": ExpertPolicy()}
+    return {
+        "Lloyd": LloydPolicy(),
+        "GNN (K=2)": GNNPolicy.pretrained("paper-k2"),
+        "GNN (K=2, DAgger)": GNNPolicy.pretrained("paper-k2-dagger"),
+        "Expert": ExpertPolicy(),
+    }
 
 
 def run(args: argparse.Namespace) -> None:
@@ -36,9 +47,31 @@ def run(args: argparse.Namespace) -> None:
     policies = controllers()
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
+    comparison = compare_to_baselines(results)
+    for name, row in comparison.items():
+        print(f"{name}: beats Lloyd in {100 * row['beats_lloyd']:.0f} % of episodes; closes "
+              f"{100 * row['gap_closed_mean']:.1f} % of the mean and {100 * row['gap_closed_median']:.1f} % "
+              f"of the median Lloyd -> expert gap")
+    (args.out / "comparison.json").write_text(json.dumps(comparison, indent=2))
     picture = args.out / "episode.png"
     draw_episode(policies, config, args.first_seed, picture)
     print(f"wrote {picture}")
+
+
+def compare_to_baselines(results: dict) -> dict:
+    """Per learned controller: share of episodes beating Lloyd, and the gap to the expert closed."""
+    lloyd, expert = results["Lloyd"].final_rewards, results["Expert"].final_rewards
+    comparison = {}
+    for name, result in results.items():
+        if name in ("Lloyd", "Expert"):
+            continue
+        final = result.final_rewards
+        comparison[name] = {
+            "beats_lloyd": float(np.mean(final > lloyd)),
+            "gap_closed_mean": float((final.mean() - lloyd.mean()) / (expert.mean() - lloyd.mean())),
+            "gap_closed_median": float((np.median(final) - np.median(lloyd)) / (np.median(expert) - np.median(lloyd))),
+        }
+    return comparison
 
 
 def draw_episode(policies: dict, config: CoverageConfig, seed: int, path: Path) -> None:
