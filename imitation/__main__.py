@@ -67,9 +67,12 @@ def _dataset_config(folders: list[Path]) -> CoverageConfig:
 
 
 def _data_summary(folders: list[Path], data: dict) -> dict:
+    ranges = []
+    for folder in folders:
+        manifest = json.loads((Path(folder) / MANIFEST).read_text())
+        ranges.append([manifest["first_seed"], manifest["first_seed"] + manifest["episodes"] - 1])
     return {"folders": [str(f) for f in folders], "episodes": int(len(data["seeds"])),
-            "samples": int(data["features"].shape[0] * data["features"].shape[1]),
-            "seeds": [int(data["seeds"].min()), int(data["seeds"].max())]}
+            "samples": int(data["features"].shape[0] * data["features"].shape[1]), "seed_ranges": ranges}
 
 
 def main(argv: list[str] | None = None) -> None:
