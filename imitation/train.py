@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 from coverage_env.config import CoverageConfig
 from coverage_env.sim import CoverageSim
 from imitation.dataset import load, rollout, save_aggregate
-from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, save_checkpoint, shift_operator
+from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
 
 
 @dataclass

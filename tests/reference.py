@@ -101,7 +101,6 @@ def row_moments(positions, phi, domain: Domain, sensing_radius: float):
     The cost adds the variance h²/12 of x across the pixel row, as the kernel documents.
     """
     p = np.asarray(positions, dtype=float)
-    n = len(p)
     h = domain.resolution
     x0, y0, _, _ = domain.bounds
     nx, ny = domain.shape
