@@ -10,7 +10,7 @@ attribute            shape               meaning
 ``steps``            (B,) int64          steps taken since each environment's reset
 ``density``          (B, nx, ny)         φ of each environment (Σ φ h² = 1)
 ``tables``           (B, nx, ny + 1, 4)  row tables of φ for the kernel
-``means``/``sigmas`` (B, K, 2)/(B, K)    mixture peaks (NaN-free only for random mixtures)
+``means``/``sigmas`` (B, K, 2)/(B, K)    mixture peaks (K = 0 for a user raster)
 ``moments``          `CellMoments`       cell moments at the current positions
 ``reward``           (B,) float64        the coverage reward J(p) at the current positions
 ===================  ==================  ==================================================
