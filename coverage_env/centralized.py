@@ -4,7 +4,7 @@
 that steps B copies inside one `CoverageSim` (registered as the `vector_entry_point`, so
 ``gymnasium.make_vec("coverage_env/Coverage-v0", num_envs=B)`` uses it).
 
-Observation: `Box((N * 3,), float32)`, the robots' features [p_i - c_i(r), m_i(r)] in robot order.
+Observation (`obs_mode="paper"` only; "dict" is refused): `Box((N * 3,), float32)`, the robots' features [p_i - c_i(r), m_i(r)] in robot order.
 Action: `Box((N * 2,), float32)` in [-max_speed, max_speed], robot i's displacement at [2i, 2i + 2)
 (scaled down to `max_speed` in norm, as in `CoverageEnv`). Reward: the team reward of
 `reward_mode`. No termination; truncation after `max_cycles` steps. `info` holds
@@ -26,6 +26,11 @@ from coverage_env.sim import CoverageSim
 
 
 def _joint_spaces(sim: CoverageSim) -> tuple[spaces.Box, spaces.Box]:
+    if sim.config.obs_mode != "paper":
+        raise ValueError(
+            f"CoverageConfig.obs_mode={sim.config.obs_mode!r}: the joint Gymnasium views support only 'paper' "
+            "(use the PettingZoo CoverageEnv for 'dict' observations)"
+        )
     n = sim.config.n_robots
     low, high = sim.feature_bounds()
     observation = spaces.Box(np.tile(low, n), np.tile(high, n), dtype=np.float32)
@@ -84,7 +89,7 @@ class CoverageGymEnv(gymnasium.Env):
         if not self._env.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         joint = _joint_actions(action, 1, self.config.n_robots)[0]
-        _, rewards, _, truncations, _ = self._env.step(dict(zip(self._env.agents, joint)))
+        self._env.step(dict(zip(self._env.agents, joint)))
         return self._observation(), float(self.sim.rewards()[0]), False, bool(self.sim.truncated()[0]), self._info()
 
     def render(self):

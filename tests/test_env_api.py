@@ -736,3 +736,12 @@ def _property_env(max_speed, room, fields):
     if key not in _PROPERTY_ENVS:
         _PROPERTY_ENVS[key] = coverage_env.parallel_env(**fields, n_robots=6, max_speed=max_speed)
     return _PROPERTY_ENVS[key]
+
+
+def test_joint_views_refuse_dict_observations_instead_of_ignoring_them():
+    from coverage_env.centralized import CoverageGymEnv, CoverageVectorEnv
+
+    with pytest.raises(ValueError, match="obs_mode"):
+        CoverageGymEnv(obs_mode="dict")
+    with pytest.raises(ValueError, match="obs_mode"):
+        CoverageVectorEnv(num_envs=2, obs_mode="dict")
