@@ -83,7 +83,7 @@ class ExpertPolicy:
         m = self.n_runs
         domain = oracles[0].domain
         starts = np.concatenate([self._random_starts(oracle, n_robots) for oracle in oracles])
-        tables = np.stack([oracle.tables for oracle in oracles])
+        tables = oracles[0].tables[None] if len(oracles) == 1 else np.stack([oracle.tables for oracle in oracles])
         slots = np.repeat(np.arange(len(oracles)), m)
         configurations, iterations = lloyd_descent(
             starts, tables, slots, domain.origin, domain.resolution, self.max_iterations, self.tolerance
