@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig
 from coverage_env.sim import CoverageSim
-from imitation.dataset import load, rollout, save_aggregate
+from imitation.dataset import rollout, save_aggregate
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
 
 
@@ -281,7 +281,3 @@ def _tensorboard(folder: Path | None):
         raise ValueError("TensorBoard logging needs the tensorboard package: pip install tensorboard") from error
     return SummaryWriter(str(folder))
 
-
-def load_many(folders: Sequence[Path | str]) -> dict[str, np.ndarray]:
-    """`imitation.dataset.load` over several folders."""
-    return load(list(folders))

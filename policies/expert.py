@@ -73,6 +73,7 @@ class ExpertPolicy:
         self.max_speed = np.inf
         self.plans: list[ExpertPlan] = []
         self._env: Any = None
+        self._index: dict[str, int] = {}
 
     # ----------------------------------------------------------- planning
     def plan(self, oracle: Oracle, n_robots: int) -> ExpertPlan:
@@ -107,13 +108,13 @@ class ExpertPolicy:
     def reset(self, env: Any) -> None:
         """Plan the episode of `env` (through `env.oracle()`); `act` then reads `env.positions`."""
         self._env = env
+        self._index = {agent: i for i, agent in enumerate(env.possible_agents)}
         self.max_speed = env.config.max_speed
         self.plans = [self.plan(env.oracle(), env.config.n_robots)]
 
     def act(self, observations: dict[str, Any], infos: dict[str, dict]) -> dict[str, np.ndarray]:
         actions = self.controls(self._env.positions, self.plans[0].goals)
-        index = {agent: i for i, agent in enumerate(self._env.possible_agents)}
-        return {agent: actions[index[agent]] for agent in observations}
+        return {agent: actions[self._index[agent]] for agent in observations}
 
     def reset_batch(self, sim: CoverageSim) -> None:
         self.max_speed = sim.config.max_speed
