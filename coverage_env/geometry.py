@@ -9,7 +9,8 @@ Algorithm (DESIGN.md, "The kernel"):
    remains is i's Voronoi cell; the robots j whose bisector contributes an edge of positive length
    are i's Voronoi neighbours, i.e. its Delaunay neighbours (up to that distance). Clipping the
    cell again by the domain's bounds gives its extent in x and the few bisectors that bound it
-   inside the domain.
+   inside the domain. Without the graph (``graph=False``) the box is the domain's bounds, so the
+   clipping stops after the nearest few robots.
 2. The cell (optionally ∩ the disk of radius r around p_i) is convex, so it meets each raster row
    (fixed x = x_k, the pixel row's centre) in one interval [a, b]: every active bisector bounds y
    from one side and the disk adds its chord. The integrals of φ, yφ and y²φ over [a, b] are two
@@ -17,8 +18,8 @@ Algorithm (DESIGN.md, "The kernel"):
    piecewise-constant φ; the x-moments take φ constant across the pixel row (the ∫(x - p_x)²
    term adds the row's own variance h²/12, which makes uniform densities exact).
 
-A vertical bisector (robots at equal y) decides the rows exactly at its x by the lower-index tie
-rule. A row interval carrying less than 1e-12 of its row's mass is dropped: its moments would be
+A vertical bisector (robots at equal y) limits the cell's rows, and decides the row exactly at its
+x by the lower-index tie rule. A row interval carrying less than 1e-12 of its row's mass is dropped: its moments would be
 differences of prefix sums below their rounding, i.e. noise.
 
 Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
@@ -61,7 +62,8 @@ class CellMoments:
         mass_full: (B, N) ∫ φ over the whole Voronoi cell V_i (r = ∞).
         centroid_full: (B, N, 2) centroid of the whole cell.
         cost: (B, N) ∫_{V_i} ||p_i - q||² φ(q) dq; the coverage reward is J = -cost.sum(-1).
-        adjacency: (B, N, N) bool, the Voronoi-neighbour (Delaunay) graph, symmetric.
+        adjacency: (B, N, N) bool, the Voronoi-neighbour (Delaunay) graph, symmetric; None when
+            `cell_moments` was called with ``graph=False``.
     """
 
     mass: np.ndarray
@@ -69,7 +71,7 @@ class CellMoments:
     mass_full: np.ndarray
     centroid_full: np.ndarray
     cost: np.ndarray
-    adjacency: np.ndarray
+    adjacency: np.ndarray | None
 
     @property
     def reward(self) -> np.ndarray:
@@ -84,6 +86,7 @@ def cell_moments(
     resolution: float,
     sensing_radius: float,
     slots: np.ndarray | None = None,
+    graph: bool = True,
 ) -> CellMoments:
     """Moments of the Voronoi cells of `positions` (B, N, 2) on the density rasters.
 
@@ -94,6 +97,8 @@ def cell_moments(
         sensing_radius: r of the disks for `mass` and `centroid` (math.inf for none).
         slots: (B,) which of the S rasters each configuration uses; default: raster b for
             configuration b when S == B, raster 0 for all when S == 1.
+        graph: whether to compute the Voronoi-neighbour graph. Without it (``adjacency`` is None)
+            each cell is clipped inside the domain's bounds only, which is faster.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     single = positions.ndim == 2
@@ -108,22 +113,23 @@ def cell_moments(
         raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
     out = np.empty((batch, n_robots, _COLUMNS))
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
+    arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
+                 float(sensing_radius), bool(graph), out, adjacency)
     if batch == 1 and n_robots * tables.shape[1] >= _LARGE_CONFIGURATION:
-        kernel = _single_large
+        _single_large(*arguments, numba.get_num_threads())
     else:
-        kernel = _batch_parallel if batch >= 4 else _batch_serial
-    kernel(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
-           float(sensing_radius), out, adjacency)
+        (_batch_parallel if batch >= 4 else _batch_serial)(*arguments)
     moments = CellMoments(
         mass=out[..., _MASS],
         centroid=out[..., _CX:_CY + 1],
         mass_full=out[..., _MASS_FULL],
         centroid_full=out[..., _CX_FULL:_CY_FULL + 1],
         cost=out[..., _COST],
-        adjacency=adjacency,
+        adjacency=adjacency if graph else None,
     )
     if single:
-        moments = CellMoments(*(getattr(moments, f)[0] for f in moments.__dataclass_fields__))
+        moments = CellMoments(*(None if getattr(moments, f) is None else getattr(moments, f)[0]
+                                for f in moments.__dataclass_fields__))
     return moments
 
 
@@ -193,13 +199,14 @@ def _owners(p):
 
 
 @numba.njit(cache=True)
-def _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, ax_, ay_, at_, bx_, by_, bt_,
-          k_low, k_high, bisectors, others, n_active, adjacency):
-    """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`), the rows it may span
-    and its active bisectors inside the raster's bounds, stored as the midpoint (mid_x, mid_y)
-    and direction (dx, dy) = p_j - p_i."""
+def _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, ax_, ay_, at_, bx_, by_, bt_,
+          k_low, k_high, lower, n_lower, upper, n_upper, adjacency):
+    """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`, with `graph`), the rows
+    it may span and the bisectors bounding it inside the raster's bounds. A bisector bounding y
+    from below goes to `lower`, one bounding it from above to `upper`, each as its midpoint and
+    dx/dy for (dx, dy) = p_j - p_i; a vertical one (dy = 0) narrows the rows instead."""
     n = p.shape[0]
-    margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0)
+    margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0) if graph else 0.0
     tolerance = _EDGE_TOLERANCE * (x1 - x0 + y1 - y0)
     px = p[i, 0]
     py = p[i, 1]
@@ -236,12 +243,13 @@ def _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, ax_, ay_, at_, bx_, by_,
         reach = 0.0
         for k in range(count):
             reach = max(reach, (ax_[k] - px) ** 2 + (ay_[k] - py) ** 2)
-    for k in range(count):
-        tag = at_[k]
-        if tag >= 0:
-            nxt = k + 1 if k + 1 < count else 0
-            if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
-                adjacency[i, tag] = True
+    if graph:
+        for k in range(count):
+            tag = at_[k]
+            if tag >= 0:
+                nxt = k + 1 if k + 1 < count else 0
+                if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
+                    adjacency[i, tag] = True
     if owner[i] != i:
         return  # a coincident robot with a lower index owns the cell
     count = _clip(ax_, ay_, at_, count, -1.0, 0.0, -x0, _BOX_TAG, bx_, by_, bt_)
@@ -252,6 +260,7 @@ def _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, ax_, ay_, at_, bx_, by_,
         return
     x_low = np.inf
     x_high = -np.inf
+    bounding = 0  # the distinct robots whose bisectors bound the cell, listed in bt_
     for k in range(count):
         x_low = min(x_low, ax_[k])
         x_high = max(x_high, ax_[k])
@@ -260,70 +269,99 @@ def _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, ax_, ay_, at_, bx_, by_,
             continue
         j = owner[j]  # coincident robots give one bisector; ties are decided by its owner
         seen = False
-        for a in range(n_active[i]):
-            seen = seen or others[i, a] == j
-        if seen:
-            continue
-        c = n_active[i]
-        others[i, c] = j
-        bisectors[i, c, 0] = 0.5 * (px + p[j, 0])
-        bisectors[i, c, 1] = 0.5 * (py + p[j, 1])
-        bisectors[i, c, 2] = p[j, 0] - px
-        bisectors[i, c, 3] = p[j, 1] - py
-        n_active[i] = c + 1
+        for a in range(bounding):
+            seen = seen or bt_[a] == j
+        if not seen:
+            bt_[bounding] = j
+            bounding += 1
     # Widened so that rounding never drops a row; the bisectors decide each row exactly.
     slack = _ROW_SLACK * h
-    k_low[i] = max(0, int(np.ceil((x_low - slack - x0) / h - 0.5)))
-    k_high[i] = min(nx - 1, int(np.floor((x_high + slack - x0) / h - 0.5)))
+    first = max(0, int(np.ceil((x_low - slack - x0) / h - 0.5)))
+    last = min(nx - 1, int(np.floor((x_high + slack - x0) / h - 0.5)))
+    for a in range(bounding):
+        j = bt_[a]
+        mid_x = 0.5 * (px + p[j, 0])
+        mid_y = 0.5 * (py + p[j, 1])
+        dx = p[j, 0] - px
+        dy = p[j, 1] - py
+        if dy == 0.0:
+            # Rows beyond the vertical bisector, or on it when the lower index j owns it, are out.
+            while first <= last and _beyond(dx * (x0 + (last + 0.5) * h - mid_x), j < i):
+                last -= 1
+            while first <= last and _beyond(dx * (x0 + (first + 0.5) * h - mid_x), j < i):
+                first += 1
+        elif dy > 0.0:
+            c = n_upper[i]
+            upper[i, c, 0] = mid_x
+            upper[i, c, 1] = mid_y
+            upper[i, c, 2] = dx / dy
+            n_upper[i] = c + 1
+        else:
+            c = n_lower[i]
+            lower[i, c, 0] = mid_x
+            lower[i, c, 1] = mid_y
+            lower[i, c, 2] = dx / dy
+            n_lower[i] = c + 1
+    k_low[i] = first
+    k_high[i] = last
+
+
+@numba.njit(cache=True, inline="always")
+def _beyond(side, tie_lost):
+    """Whether a row lies beyond a vertical bisector: on its far side, or on it with the tie lost."""
+    return side > 0.0 or (side == 0.0 and tie_lost)
 
 
 @numba.njit(cache=True)
 def _cell_arrays(n):
-    """Per robot: first and last row, active bisectors, their robots, and how many there are."""
-    return (np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64), np.empty((n, n, 4)),
-            np.empty((n, n), dtype=np.int64), np.zeros(n, dtype=np.int64))
+    """Per robot: first and last row, lower and upper bisectors, and how many of each there are."""
+    return (np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64), np.empty((n, n, 3)),
+            np.zeros(n, dtype=np.int64), np.empty((n, n, 3)), np.zeros(n, dtype=np.int64))
 
 
 @numba.njit(cache=True)
-def _one_configuration(p, table, x0, y0, h, radius, out, adjacency):
+def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
     n = p.shape[0]
     nx = table.shape[0]
     x1 = x0 + nx * h
     y1 = y0 + (table.shape[1] - 1) * h
     owner = _owners(p)
-    k_low, k_high, bisectors, others, n_active = _cell_arrays(n)
+    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
     capacity = n + 12
     buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
                np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
     distance = np.empty(n)
     for i in range(n):
-        _cell(i, p, nx, x0, y0, x1, y1, h, owner, distance, *buffers, k_low, k_high, bisectors, others, n_active,
-              adjacency)
-    _link_coincident(owner, adjacency)
+        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, *buffers, k_low, k_high, lower, n_lower,
+              upper, n_upper, adjacency)
+    if graph:
+        _link_coincident(owner, adjacency)
     acc = np.zeros((n, _COLUMNS))
-    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, 0, nx, acc)
+    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc)
     _finish(p, h, radius, acc, out)
 
 
 @numba.njit(cache=True, parallel=True)
-def _one_large_configuration(p, table, x0, y0, h, radius, out, adjacency):
-    """`_one_configuration` with its robots and rows spread over threads (one big configuration)."""
+def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, threads):
+    """`_one_configuration` with its robots and rows spread over `threads` threads (one big
+    configuration)."""
     n = p.shape[0]
     nx = table.shape[0]
     x1 = x0 + nx * h
     y1 = y0 + (table.shape[1] - 1) * h
     owner = _owners(p)
-    k_low, k_high, bisectors, others, n_active = _cell_arrays(n)
+    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
     capacity = n + 12
     for i in numba.prange(n):
-        _cell(i, p, nx, x0, y0, x1, y1, h, owner, np.empty(n), np.empty(capacity), np.empty(capacity),
+        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, np.empty(n), np.empty(capacity), np.empty(capacity),
               np.empty(capacity, dtype=np.int64), np.empty(capacity), np.empty(capacity),
-              np.empty(capacity, dtype=np.int64), k_low, k_high, bisectors, others, n_active, adjacency)
-    _link_coincident(owner, adjacency)
-    chunks = min(numba.get_num_threads(), nx)
+              np.empty(capacity, dtype=np.int64), k_low, k_high, lower, n_lower, upper, n_upper, adjacency)
+    if graph:
+        _link_coincident(owner, adjacency)
+    chunks = max(1, min(threads, nx))
     partial = np.zeros((chunks, n, _COLUMNS))
     for c in numba.prange(chunks):
-        _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active,
+        _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper,
                         c * nx // chunks, (c + 1) * nx // chunks, partial[c])
     _finish(p, h, radius, partial.sum(axis=0), out)
 
@@ -351,31 +389,21 @@ def _link_coincident(owner, adjacency):
         adjacency[i, i] = False
 
 
-@numba.njit(cache=True)
-def _row_interval(i, xc, y0, y1, bisectors, others, n_active):
+@numba.njit(cache=True, inline="always")
+def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
     """The interval [low, high] of robot i's cell on the row at x = xc (empty if low >= high)."""
     low = y0
+    for a in range(n_lower[i]):
+        low = max(low, lower[i, a, 1] - lower[i, a, 2] * (xc - lower[i, a, 0]))
     high = y1
-    for a in range(n_active[i]):
-        mid_x = bisectors[i, a, 0]
-        mid_y = bisectors[i, a, 1]
-        dx = bisectors[i, a, 2]
-        dy = bisectors[i, a, 3]
-        if dy == 0.0:
-            side = dx * (xc - mid_x)
-            if side > 0.0 or (side == 0.0 and others[i, a] < i):
-                return y0, y0  # the row lies beyond (or, on a tie, is owned across) a vertical bisector
-            continue
-        bound = mid_y - (dx / dy) * (xc - mid_x)
-        if dy > 0.0:
-            high = min(high, bound)
-        else:
-            low = max(low, bound)
+    for a in range(n_upper[i]):
+        high = min(high, upper[i, a, 1] - upper[i, a, 2] * (xc - upper[i, a, 0]))
     return low, high
 
 
 @numba.njit(cache=True)
-def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, others, n_active, row_start, row_stop, acc):
+def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
+                    row_stop, acc):
     """Add the moments of every cell over rows [row_start, row_stop) to `acc`, row by row
     (row-major, so each row's table stays cached)."""
     n = p.shape[0]
@@ -395,7 +423,7 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, bisectors, o
         for i in range(n):
             if k < k_low[i] or k > k_high[i]:
                 continue
-            low, high = _row_interval(i, xc, y0, y1, bisectors, others, n_active)
+            low, high = _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper)
             if not low < high:
                 continue
             px = p[i, 0]
@@ -443,17 +471,18 @@ def _finish(p, h, radius, acc, out):
 
 
 @numba.njit(cache=True)
-def _batch_serial(positions, slots, tables, x0, y0, h, radius, out, adjacency):
+def _batch_serial(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency):
     for b in range(positions.shape[0]):
-        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, out[b], adjacency[b])
+        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, graph, out[b], adjacency[b])
 
 
 @numba.njit(cache=True, parallel=True)
-def _batch_parallel(positions, slots, tables, x0, y0, h, radius, out, adjacency):
+def _batch_parallel(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency):
     for b in numba.prange(positions.shape[0]):
-        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, out[b], adjacency[b])
+        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, graph, out[b], adjacency[b])
 
 
 @numba.njit(cache=True)
-def _single_large(positions, slots, tables, x0, y0, h, radius, out, adjacency):
-    _one_large_configuration(positions[0], tables[slots[0]], x0, y0, h, radius, out[0], adjacency[0])
+def _single_large(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency, threads):
+    _one_large_configuration(positions[0], tables[slots[0]], x0, y0, h, radius, graph, out[0], adjacency[0],
+                             threads)

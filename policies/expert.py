@@ -89,7 +89,8 @@ class ExpertPolicy:
         configurations, iterations = lloyd_descent(
             starts, tables, slots, domain.origin, domain.resolution, self.max_iterations, self.tolerance
         )
-        rewards = cell_moments(configurations, tables, domain.origin, domain.resolution, np.inf, slots).reward
+        rewards = cell_moments(configurations, tables, domain.origin, domain.resolution, np.inf, slots,
+                               graph=False).reward
         plans = []
         for e in range(len(oracles)):
             runs = slice(e * m, (e + 1) * m)

@@ -72,7 +72,7 @@ def lloyd_descent(
     running = np.arange(len(positions))
     iterations = 0
     while len(running) and iterations < max_iterations:
-        moments = cell_moments(positions[running], tables, origin, resolution, np.inf, slots[running])
+        moments = cell_moments(positions[running], tables, origin, resolution, np.inf, slots[running], graph=False)
         steps = moments.centroid_full - positions[running]
         positions[running] = moments.centroid_full
         iterations += 1

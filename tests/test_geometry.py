@@ -475,6 +475,24 @@ def test_batched_parallel_call_matches_single_calls():
                                                              radius).mass)
 
 
+@pytest.mark.parametrize("radius", [INF, 2.0])
+@pytest.mark.parametrize("case", ["random", *DEGENERATE])
+def test_without_the_graph_the_moments_are_the_same(case, radius):
+    setup = mixture(0.1, 3)
+    domain, _, tables = setup
+    positions = robots(3, 12) if case == "random" else np.array(DEGENERATE[case], dtype=float)
+    batch = np.stack([positions, positions[::-1].copy(), positions + 0.01 * (positions < 1)])
+    with_graph = cell_moments(batch, tables, domain.origin, domain.resolution, radius)
+    without = cell_moments(batch, tables, domain.origin, domain.resolution, radius, graph=False)
+    assert without.adjacency is None
+    assert cell_moments(positions, tables, domain.origin, domain.resolution, radius, graph=False).adjacency is None
+    for field in ("mass", "centroid", "mass_full", "centroid_full", "cost"):
+        np.testing.assert_allclose(getattr(without, field), getattr(with_graph, field), rtol=1e-12, atol=1e-15)
+    for b in range(len(batch)):
+        single = cell_moments(batch[b], tables, domain.origin, domain.resolution, radius, graph=False)
+        assert_matches_row_reference(single, batch[b], setup, radius)
+
+
 def test_default_slots():
     setups = [mixture(0.1, seed) for seed in range(6)]
     domain = setups[0][0]
@@ -562,7 +580,7 @@ def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel()
         out = np.empty((1, len(positions), 7))
         adjacency = np.zeros((1, len(positions), len(positions)), dtype=bool)
         geometry._batch_serial(positions[None], np.zeros(1, np.int64), tables, 0.0, 0.0, domain.resolution,
-                               radius, out, adjacency)
+                               radius, True, out, adjacency)
         np.testing.assert_allclose(fast.mass, out[0, :, 0], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(fast.cost, out[0, :, 6], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(fast.centroid, out[0, :, 1:3], rtol=1e-12)
