@@ -23,7 +23,7 @@ from pathlib import Path
 
 from coverage_env.config import CoverageConfig
 from imitation.dataset import MANIFEST, generate, load
-from imitation.train import TrainConfig, checkpoint_metadata, dagger, train_bc
+from imitation.train import SCHEDULES, TrainConfig, checkpoint_metadata, dagger, train_bc
 from policies.gnn import GNNConfig, load_checkpoint, save_checkpoint
 
 
@@ -47,6 +47,8 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--epochs", type=int, default=defaults.epochs)
     group.add_argument("--batch-size", type=int, default=defaults.batch_size)
     group.add_argument("--lr", type=float, default=defaults.lr)
+    group.add_argument("--schedule", choices=SCHEDULES, default=defaults.schedule,
+                       help="learning-rate schedule: constant, or cosine decay to 0 over the epochs")
     group.add_argument("--val-fraction", type=float, default=defaults.val_fraction)
     group.add_argument("--seed", type=int, default=defaults.seed)
     group.add_argument("--threads", type=int, default=None)
@@ -55,8 +57,8 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, val_fraction=args.val_fraction,
-                       seed=args.seed, threads=args.threads)
+    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, schedule=args.schedule,
+                       val_fraction=args.val_fraction, seed=args.seed, threads=args.threads)
 
 
 def _dataset_config(folders: list[Path]) -> CoverageConfig:

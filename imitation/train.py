@@ -27,6 +27,11 @@ from imitation.dataset import rollout, save_aggregate
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
 
 
+SCHEDULES = ("constant", "cosine")
+# Samples whose shift operators are computed at once (bounds the float64 temporaries).
+_SHIFT_CHUNK = 65536
+
+
 @dataclass
 class TrainConfig:
     """Hyperparameters of behaviour cloning."""
@@ -37,6 +42,8 @@ class TrainConfig:
     """Graphs (time steps) per gradient step."""
     lr: float = 1e-4
     """Adam learning rate (the paper's)."""
+    schedule: str = "constant"
+    """Learning-rate schedule over the epochs: "constant", or "cosine" (from `lr` down to 0)."""
     weight_decay: float = 0.0
     """Adam weight decay."""
     val_fraction: float = 0.1
@@ -45,6 +52,14 @@ class TrainConfig:
     """Seeds the split, the initial weights and the batch order."""
     threads: int | None = None
     """torch CPU threads (None: torch's default)."""
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"TrainConfig.schedule={self.schedule!r}: must be one of {SCHEDULES}")
+        if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or not 0 <= self.val_fraction < 1:
+            raise ValueError(f"TrainConfig needs epochs >= 1, batch_size >= 1, lr > 0, 0 <= val_fraction < 1; got "
+                             f"epochs={self.epochs}, batch_size={self.batch_size}, lr={self.lr}, "
+                             f"val_fraction={self.val_fraction}")
 
 
 @dataclass
@@ -70,7 +85,12 @@ def tensors(data: dict[str, np.ndarray], edge_scale: float) -> tuple[torch.Tenso
     """Flatten episodes x steps into samples: features, shift operators, labels, episode ids."""
     e, t, n = data["features"].shape[:3]
     features = torch.from_numpy(data["features"].reshape(e * t, n, 3).astype(np.float32))
-    shift = shift_operator(data["adjacency"].reshape(e * t, n, n), data["positions"].reshape(e * t, n, 2), edge_scale)
+    adjacency = data["adjacency"].reshape(e * t, n, n)
+    positions = data["positions"].reshape(e * t, n, 2)
+    shift = torch.empty(e * t, n, n)
+    for begin in range(0, e * t, _SHIFT_CHUNK):
+        end = begin + _SHIFT_CHUNK
+        shift[begin:end] = shift_operator(adjacency[begin:end], positions[begin:end], edge_scale)
     labels = torch.from_numpy(data["actions"].reshape(e * t, n, 2).astype(np.float32))
     episodes = np.repeat(np.arange(e), t)
     return features, shift, labels, episodes
@@ -100,7 +120,10 @@ def train_bc(
     val_mask = np.isin(episodes, order[:n_val])
     train_index = torch.from_numpy(np.flatnonzero(~val_mask))
     val_index = torch.from_numpy(np.flatnonzero(val_mask))
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    optimizer = _adam(model, config)
+    steps_per_epoch = math.ceil(len(train_index) / config.batch_size)
+    scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps_per_epoch)
+                 if config.schedule == "cosine" else None)
     writer = _tensorboard(tensorboard)
     log = _CsvLog(log_csv)
     best = {"loss": math.inf, "epoch": -1, "state": None}
@@ -118,12 +141,14 @@ def train_bc(
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            total += float(loss) * len(batch)
+            if scheduler is not None:
+                scheduler.step()
+            total += float(loss.detach()) * len(batch)
         train_loss = total / max(len(permutation), 1)
         seconds = time.perf_counter() - tick
         val_loss = evaluate_loss(model, features, shift, labels, val_index) if len(val_index) else train_loss
         row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "seconds": seconds,
-               "samples_per_s": len(permutation) / seconds}
+               "samples_per_s": len(permutation) / seconds, "lr": optimizer.param_groups[0]["lr"]}
         history.append(row)
         log.write(row)
         if writer is not None:
@@ -138,6 +163,15 @@ def train_bc(
         writer.close()
     model.eval()
     return TrainResult(model, best["loss"], best["epoch"], history, time.perf_counter() - start, len(train_index))
+
+
+def _adam(model: CoverageGNN, config: TrainConfig) -> torch.optim.Adam:
+    """Adam, with the fused CPU kernel where this torch has it (same update, one kernel for all
+    parameters)."""
+    try:
+        return torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
+    except RuntimeError:
+        return torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
 
 
 def evaluate_loss(model: CoverageGNN, features, shift, labels, index: torch.Tensor, batch_size: int = 4096) -> float:

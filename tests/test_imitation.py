@@ -132,3 +132,24 @@ def test_dagger_with_expert_mixing_keeps_the_round_with_the_best_validation_rewa
     assert [r["expert_share"] for r in rounds[1:]] == [0.5, 0.25]
     best = max(r["validation_final_reward"] for r in rounds)
     assert final_reward(GNNPolicy(result.model), SMALL, validation) == pytest.approx(best, rel=1e-9)
+
+
+def test_cosine_schedule_decays_the_learning_rate_to_zero_and_training_is_seeded(tmp_path):
+    generate(tmp_path / "data", SMALL, 3, shard_size=3, expert=EXPERT, workers=1, progress=False)
+    data = load(tmp_path / "data")
+    config = TrainConfig(epochs=2, batch_size=8, lr=1e-3, schedule="cosine")
+    runs = [train_bc(data, GNNConfig(k_hops=1), config, progress=False) for _ in range(2)]
+    for a, b in zip(runs[0].model.state_dict().values(), runs[1].model.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    constant = train_bc(data, GNNConfig(k_hops=1), TrainConfig(epochs=2, batch_size=8, lr=1e-3), progress=False)
+    assert constant.history[-1]["train_loss"] != runs[0].history[-1]["train_loss"]
+    assert runs[0].history[0]["lr"] == pytest.approx(5e-4)  # half-way through the cosine
+    assert runs[0].history[-1]["lr"] == pytest.approx(0.0, abs=1e-12)
+    assert [row["lr"] for row in constant.history] == [1e-3, 1e-3]
+
+
+@pytest.mark.parametrize("field, value", [("schedule", "linear"), ("epochs", 0), ("batch_size", 0), ("lr", 0.0),
+                                          ("val_fraction", 1.0)])
+def test_bad_training_settings_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        TrainConfig(**{field: value})
