@@ -122,15 +122,28 @@ def data_generation_episodes_per_second(repeats: int) -> tuple[float, str]:
     return episodes / seconds, f"expert episodes/s, paper config, {episodes} episodes, all cores (target >= 20)"
 
 
-def bc_training_samples_per_second(repeats: int) -> tuple[float, str]:
+def _bc_samples_per_second(repeats: int, batch_size: int) -> float:
+    """Median training throughput over `repeats` epochs (after one warm-up epoch) on 100 expert episodes."""
     from imitation.dataset import rollout
     from imitation.train import TrainConfig, train_bc
     from policies.gnn import GNNConfig
 
     data = rollout(CoverageConfig(), list(range(100)), ExpertPolicy(n_runs=2, max_iterations=10))
-    result = train_bc(data, GNNConfig(k_hops=2), TrainConfig(epochs=repeats + 1, val_fraction=0.0), progress=False)
-    rates = [row["samples_per_s"] for row in result.history[1:]]
-    return statistics.median(rates), "samples/s, BC training, K=2, batch 256, CPU (target >= 70,000)"
+    config = TrainConfig(epochs=repeats + 1, batch_size=batch_size, val_fraction=0.0)
+    result = train_bc(data, GNNConfig(k_hops=2), config, progress=False)
+    return statistics.median(row["samples_per_s"] for row in result.history[1:])
+
+
+def bc_training_samples_per_second(repeats: int) -> tuple[float, str]:
+    from imitation.train import TrainConfig
+
+    batch_size = TrainConfig().batch_size
+    return (_bc_samples_per_second(repeats, batch_size),
+            f"samples/s, BC training, K=2, batch {batch_size} (the default), CPU (target >= 70,000)")
+
+
+def bc_training_batch_256_samples_per_second(repeats: int) -> tuple[float, str]:
+    return _bc_samples_per_second(repeats, 256), "samples/s, BC training, K=2, batch 256, CPU"
 
 
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
@@ -141,6 +154,7 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "expert_1024": expert_1024_seconds,
     "data_generation": data_generation_episodes_per_second,
     "bc_training": bc_training_samples_per_second,
+    "bc_training_256": bc_training_batch_256_samples_per_second,
 }
 
 

@@ -38,8 +38,9 @@ class TrainConfig:
 
     epochs: int = 30
     """Passes over the training split."""
-    batch_size: int = 256
-    """Graphs (time steps) per gradient step."""
+    batch_size: int = 1024
+    """Graphs (time steps) per gradient step. The paper does not give one; on a CPU, 1024 graphs of
+    10 robots train more samples per second than 256 (both in `python -m benchmarks perf`)."""
     lr: float = 1e-4
     """Adam learning rate (the paper's)."""
     schedule: str = "constant"
