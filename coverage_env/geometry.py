@@ -50,6 +50,8 @@ _ROW_SLACK = 1e-6
 _NEGLIGIBLE = 1e-12
 # N x rows from which one configuration alone is spread over threads.
 _LARGE_CONFIGURATION = 8192
+# Teams up to this size sort their neighbours by insertion.
+_INSERTION_SORT_MAX = 128
 
 
 @dataclass(frozen=True)
@@ -199,7 +201,7 @@ def _owners(p):
 
 
 @numba.njit(cache=True)
-def _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, ax_, ay_, at_, bx_, by_, bt_,
+def _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, order, ax_, ay_, at_, bx_, by_, bt_,
           k_low, k_high, lower, n_lower, upper, n_upper, adjacency):
     """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`, with `graph`), the rows
     it may span and the bisectors bounding it inside the raster's bounds. A bisector bounding y
@@ -212,7 +214,7 @@ def _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, ax_, ay_, at_, bx
     py = p[i, 1]
     for j in range(n):
         distance[j] = (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2
-    order = np.argsort(distance)
+    order = _nearest_first(distance, order)
     ax_[0] = x0 - margin
     ay_[0] = y0 - margin
     ax_[1] = x1 + margin
@@ -306,6 +308,23 @@ def _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, ax_, ay_, at_, bx
     k_high[i] = last
 
 
+@numba.njit(cache=True)
+def _nearest_first(distance, order):
+    """Indices by increasing distance: an insertion sort into `order` for the few robots of a
+    team (faster there than a general sort), a merge sort for many."""
+    n = distance.shape[0]
+    if n > _INSERTION_SORT_MAX:
+        return np.argsort(distance, kind="mergesort")
+    for a in range(n):
+        value = distance[a]
+        b = a
+        while b > 0 and distance[order[b - 1]] > value:
+            order[b] = order[b - 1]
+            b -= 1
+        order[b] = a
+    return order
+
+
 @numba.njit(cache=True, inline="always")
 def _beyond(side, tie_lost):
     """Whether a row lies beyond a vertical bisector: on its far side, or on it with the tie lost."""
@@ -331,8 +350,9 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
     buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
                np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
     distance = np.empty(n)
+    order = np.empty(n, dtype=np.int64)
     for i in range(n):
-        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, *buffers, k_low, k_high, lower, n_lower,
+        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, order, *buffers, k_low, k_high, lower, n_lower,
               upper, n_upper, adjacency)
     if graph:
         _link_coincident(owner, adjacency)
@@ -353,7 +373,8 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
     capacity = n + 12
     for i in numba.prange(n):
-        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, np.empty(n), np.empty(capacity), np.empty(capacity),
+        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, np.empty(n), np.empty(n, dtype=np.int64),
+              np.empty(capacity), np.empty(capacity),
               np.empty(capacity, dtype=np.int64), np.empty(capacity), np.empty(capacity),
               np.empty(capacity, dtype=np.int64), k_low, k_high, lower, n_lower, upper, n_upper, adjacency)
     if graph:
@@ -404,30 +425,23 @@ def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
 @numba.njit(cache=True)
 def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
                     row_stop, acc):
-    """Add the moments of every cell over rows [row_start, row_stop) to `acc`, row by row
-    (row-major, so each row's table stays cached)."""
-    n = p.shape[0]
+    """Add the moments of every cell over rows [row_start, row_stop) to `acc`, cell by cell."""
     inv_h = 1.0 / h
     limited = radius < np.inf
     last_edge = table.shape[1] - 1
-    first = row_stop
-    last = row_start - 1
-    for i in range(n):
-        if k_low[i] <= k_high[i]:
-            first = min(first, max(k_low[i], row_start))
-            last = max(last, min(k_high[i], row_stop - 1))
-    for k in range(first, last + 1):
-        xc = x0 + (k + 0.5) * h
-        row = table[k]
-        negligible = _NEGLIGIBLE * row[last_edge, 0]
-        for i in range(n):
-            if k < k_low[i] or k > k_high[i]:
-                continue
+    row_variance = h * h / 12.0
+    for i in range(p.shape[0]):
+        px = p[i, 0]
+        py = p[i, 1]
+        mass_full = x_full = y_full = cost = 0.0
+        mass = x_moment = y_moment = 0.0
+        for k in range(max(k_low[i], row_start), min(k_high[i], row_stop - 1) + 1):
+            xc = x0 + (k + 0.5) * h
             low, high = _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper)
             if not low < high:
                 continue
-            px = p[i, 0]
-            py = p[i, 1]
+            row = table[k]
+            negligible = _NEGLIGIBLE * row[last_edge, 0]
             a0, a1, a2 = _row_integrals(row, low, y0, h, inv_h)
             b0, b1, b2 = _row_integrals(row, high, y0, h, inv_h)
             m0 = b0 - a0
@@ -436,10 +450,10 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
             m1 = b1 - a1
             m2 = b2 - a2
             ddx = xc - px
-            acc[i, _MASS_FULL] += m0
-            acc[i, _CX_FULL] += xc * m0
-            acc[i, _CY_FULL] += m1
-            acc[i, _COST] += (ddx * ddx + h * h / 12.0) * m0 + m2 - 2.0 * py * m1 + py * py * m0
+            mass_full += m0
+            x_full += xc * m0
+            y_full += m1
+            cost += (ddx * ddx + row_variance) * m0 + m2 - 2.0 * py * m1 + py * py * m0
             if limited and ddx * ddx <= radius * radius:
                 half = np.sqrt(radius * radius - ddx * ddx)
                 d_low = max(low, py - half)
@@ -448,9 +462,16 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
                     c0, c1, _ = _row_integrals(row, d_low, y0, h, inv_h)
                     e0, e1, _ = _row_integrals(row, d_high, y0, h, inv_h)
                     if e0 - c0 > negligible:
-                        acc[i, _MASS] += e0 - c0
-                        acc[i, _CX] += xc * (e0 - c0)
-                        acc[i, _CY] += e1 - c1
+                        mass += e0 - c0
+                        x_moment += xc * (e0 - c0)
+                        y_moment += e1 - c1
+        acc[i, _MASS_FULL] += mass_full
+        acc[i, _CX_FULL] += x_full
+        acc[i, _CY_FULL] += y_full
+        acc[i, _COST] += cost
+        acc[i, _MASS] += mass
+        acc[i, _CX] += x_moment
+        acc[i, _CY] += y_moment
 
 
 @numba.njit(cache=True)

@@ -101,7 +101,7 @@ class ExpertPolicy:
         return plans
 
     def _random_starts(self, oracle: Oracle, n_robots: int) -> np.ndarray:
-        checksum = zlib.crc32(np.ascontiguousarray(oracle.density).tobytes())
+        checksum = zlib.crc32(np.ascontiguousarray(oracle.density).data)
         rng = np.random.default_rng([self.seed, checksum])
         return oracle.domain.sample(rng, self.n_runs * n_robots).reshape(self.n_runs, n_robots, 2)
 
