@@ -140,7 +140,8 @@ def main(argv: list[str] | None = None) -> None:
         rollouts = args.rollouts or args.out.with_suffix(".rollouts")
         validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
         result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
-                                rollouts, _train_config(args), beta=args.beta, validation_seeds=validation)
+                                rollouts, _train_config(args), beta=args.beta, validation_seeds=validation,
+                                log_csv=args.log, tensorboard=args.tensorboard)
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training")}
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, _data_summary(args.data, data), result, _train_config(args), command, extra))

@@ -202,6 +202,8 @@ def dagger(
     expert: dict | None = None,
     beta: float = 0.0,
     validation_seeds: Sequence[int] = (),
+    log_csv: Path | None = None,
+    tensorboard: Path | None = None,
     progress: bool = True,
 ) -> tuple[TrainResult, list[dict]]:
     """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
@@ -211,7 +213,8 @@ def dagger(
     beta^(i+1), else by the GNN (beta = 0: the GNN alone). With `validation_seeds`, every round's
     model and the initial one (recorded as round -1) are scored by their mean final J on those
     episodes (keep them apart from training and test seeds) and the best is returned; otherwise
-    the last round's.
+    the last round's. Round i's training is logged to ``<log_csv stem>-round-<i>.csv`` and
+    ``<tensorboard>/round-<i>`` when those are given.
     """
     from policies import ExpertPolicy
 
@@ -233,7 +236,10 @@ def dagger(
         for name, array in visited.items():
             aggregate[name].append(array)
         merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}
-        result = train_bc(merged, config=train_config, model=model, progress=progress)
+        tag = f"round-{round_index:02d}"
+        result = train_bc(merged, config=train_config, model=model, progress=progress,
+                          log_csv=None if log_csv is None else Path(log_csv).with_name(f"{Path(log_csv).stem}-{tag}.csv"),
+                          tensorboard=None if tensorboard is None else Path(tensorboard) / tag)
         model = result.model
         entry = {"round": round_index, "episodes": len(merged["seeds"]), "expert_share": share, **result.summary()}
         if validation_seeds:

@@ -54,8 +54,10 @@ def test_dagger_relabels_learner_states_and_aggregates(tmp_path):
     first = train_bc(base, GNNConfig(k_hops=1), TrainConfig(epochs=1, batch_size=8), progress=False)
     result, rounds = dagger(first.model, base, SMALL, rounds=2, episodes_per_round=2, first_seed=50,
                             out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8),
-                            expert=EXPERT, progress=False)
+                            expert=EXPERT, log_csv=tmp_path / "logs" / "dagger.csv", progress=False)
     assert [r["episodes"] for r in rounds] == [5, 7]
+    for tag in ("round-00", "round-01"):
+        assert (tmp_path / "logs" / f"dagger-{tag}.csv").read_text().startswith("epoch,train_loss,val_loss")
     visited = load(tmp_path / "rollouts" / "round-00")
     np.testing.assert_array_equal(visited["seeds"], [50, 51])
     assert np.isfinite(result.best_val_loss)
