@@ -19,8 +19,8 @@ Algorithm (DESIGN.md, "The kernel"):
    term adds the row's own variance h²/12, which makes uniform densities exact).
 
 A vertical bisector (robots at equal y) limits the cell's rows, and decides the row exactly at its
-x by the lower-index tie rule. A row interval carrying less than 1e-12 of its row's mass is dropped: its moments would be
-differences of prefix sums below their rounding, i.e. noise.
+x by the lower-index tie rule. A row interval carrying less than 1e-12 of its row's mass is
+dropped: its moments would be differences of prefix sums below their rounding, i.e. noise.
 
 Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
 integrals, independent of the raster's extent along y.

@@ -237,9 +237,10 @@ def dagger(
             aggregate[name].append(array)
         merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}
         tag = f"round-{round_index:02d}"
-        result = train_bc(merged, config=train_config, model=model, progress=progress,
-                          log_csv=None if log_csv is None else Path(log_csv).with_name(f"{Path(log_csv).stem}-{tag}.csv"),
-                          tensorboard=None if tensorboard is None else Path(tensorboard) / tag)
+        round_csv = None if log_csv is None else Path(log_csv).with_name(f"{Path(log_csv).stem}-{tag}.csv")
+        round_board = None if tensorboard is None else Path(tensorboard) / tag
+        result = train_bc(merged, config=train_config, model=model, log_csv=round_csv, tensorboard=round_board,
+                          progress=progress)
         model = result.model
         entry = {"round": round_index, "episodes": len(merged["seeds"]), "expert_share": share, **result.summary()}
         if validation_seeds:
