@@ -7,6 +7,7 @@ are printed beside them; nothing here asserts (timings are not tests).
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import time
 from typing import Callable
@@ -122,13 +123,20 @@ def data_generation_episodes_per_second(repeats: int) -> tuple[float, str]:
     return episodes / seconds, f"expert episodes/s, paper config, {episodes} episodes, all cores (target >= 20)"
 
 
+@functools.cache
+def _bc_data() -> dict[str, np.ndarray]:
+    """100 expert episodes, rolled out once for both BC figures."""
+    from imitation.dataset import rollout
+
+    return rollout(CoverageConfig(), list(range(100)), ExpertPolicy(n_runs=2, max_iterations=10))
+
+
 def _bc_samples_per_second(repeats: int, batch_size: int) -> float:
     """Median training throughput over `repeats` epochs (after one warm-up epoch) on 100 expert episodes."""
-    from imitation.dataset import rollout
     from imitation.train import TrainConfig, train_bc
     from policies.gnn import GNNConfig
 
-    data = rollout(CoverageConfig(), list(range(100)), ExpertPolicy(n_runs=2, max_iterations=10))
+    data = _bc_data()
     config = TrainConfig(epochs=repeats + 1, batch_size=batch_size, val_fraction=0.0)
     result = train_bc(data, GNNConfig(k_hops=2), config, progress=False)
     return statistics.median(row["samples_per_s"] for row in result.history[1:])

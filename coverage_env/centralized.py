@@ -5,8 +5,9 @@ that steps B copies inside one `CoverageSim` (registered as the `vector_entry_po
 ``gymnasium.make_vec("coverage_env/Coverage-v0", num_envs=B)`` uses it).
 
 Observation (`obs_mode="paper"` only; "dict" is refused): `Box((N * 3,), float32)`, the robots'
-features [p_i - c_i(r), m_i(r)] in robot order. Action: `Box((N * 2,), float32)` in [-max_speed, max_speed], robot i's displacement at [2i, 2i + 2)
-(scaled down to `max_speed` in norm, as in `CoverageEnv`). Reward: the team reward of
+features [p_i - c_i(r), m_i(r)] in robot order. Action: `Box((N * 2,), float32)` in
+[-max_speed, max_speed], robot i's displacement at [2i, 2i + 2) (scaled down to `max_speed` in
+norm, as in `CoverageEnv`). Reward: the team reward of
 `reward_mode`. No termination; truncation after `max_cycles` steps. `info` holds
 "coverage_reward" (J) and "peaks_covered".
 """

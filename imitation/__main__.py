@@ -61,18 +61,19 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
                        val_fraction=args.val_fraction, seed=args.seed, threads=args.threads)
 
 
-def _dataset_config(folders: list[Path]) -> CoverageConfig:
-    configs = [json.loads((Path(f) / MANIFEST).read_text())["config"] for f in folders]
+def _manifests(folders: list[Path]) -> list[dict]:
+    return [json.loads((Path(folder) / MANIFEST).read_text()) for folder in folders]
+
+
+def _dataset_config(manifests: list[dict]) -> CoverageConfig:
+    configs = [manifest["config"] for manifest in manifests]
     if any(c != configs[0] for c in configs[1:]):
         raise SystemExit("the dataset folders were generated with different environment configs")
     return CoverageConfig.from_json(configs[0])
 
 
-def _data_summary(folders: list[Path], data: dict) -> dict:
-    ranges = []
-    for folder in folders:
-        manifest = json.loads((Path(folder) / MANIFEST).read_text())
-        ranges.append([manifest["first_seed"], manifest["first_seed"] + manifest["episodes"] - 1])
+def _data_summary(folders: list[Path], manifests: list[dict], data: dict) -> dict:
+    ranges = [[m["first_seed"], m["first_seed"] + m["episodes"] - 1] for m in manifests]
     return {"folders": [str(f) for f in folders], "episodes": int(len(data["seeds"])),
             "samples": int(data["features"].shape[0] * data["features"].shape[1]), "seed_ranges": ranges}
 
@@ -126,15 +127,18 @@ def main(argv: list[str] | None = None) -> None:
                             ray_address=args.ray or None, use_ray=args.ray is not None)
         print(f"{manifest['episodes']} episodes in {args.out}")
     elif args.command == "train":
-        env_config = _dataset_config(args.data)
+        manifests = _manifests(args.data)
+        env_config = _dataset_config(manifests)
         data = load(args.data)
         architecture = GNNConfig(k_hops=args.k_hops, width=args.width, layers=args.layers, edge_scale=args.edge_scale)
         result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
+        summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,
-                        checkpoint_metadata(env_config, _data_summary(args.data, data), result, _train_config(args), command))
+                        checkpoint_metadata(env_config, summary, result, _train_config(args), command))
         print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
     else:
-        env_config = _dataset_config(args.data)
+        manifests = _manifests(args.data)
+        env_config = _dataset_config(manifests)
         data = load(args.data)
         model, metadata = load_checkpoint(args.init)
         rollouts = args.rollouts or args.out.with_suffix(".rollouts")
@@ -143,8 +147,9 @@ def main(argv: list[str] | None = None) -> None:
                                 rollouts, _train_config(args), beta=args.beta, validation_seeds=validation,
                                 log_csv=args.log, tensorboard=args.tensorboard)
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training")}
+        summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,
-                        checkpoint_metadata(env_config, _data_summary(args.data, data), result, _train_config(args), command, extra))
+                        checkpoint_metadata(env_config, summary, result, _train_config(args), command, extra))
         print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
 
 

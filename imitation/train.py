@@ -57,10 +57,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"TrainConfig.schedule={self.schedule!r}: must be one of {SCHEDULES}")
-        if self.epochs < 1 or self.batch_size < 1 or not self.lr > 0 or not 0 <= self.val_fraction < 1:
-            raise ValueError(f"TrainConfig needs epochs >= 1, batch_size >= 1, lr > 0, 0 <= val_fraction < 1; got "
-                             f"epochs={self.epochs}, batch_size={self.batch_size}, lr={self.lr}, "
-                             f"val_fraction={self.val_fraction}")
+        for name, valid, rule in (("epochs", self.epochs >= 1, ">= 1"), ("batch_size", self.batch_size >= 1, ">= 1"),
+                                  ("lr", self.lr > 0, "> 0"), ("val_fraction", 0 <= self.val_fraction < 1, "in [0, 1)")):
+            if not valid:
+                raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r}: must be {rule}")
 
 
 @dataclass
