@@ -1,4 +1,5 @@
-"""`python -m imitation {generate,train,dagger}`: expert data, behaviour cloning, DAgger.
+"""`python -m imitation {generate,train,dagger,gain}`: expert data, behaviour cloning, DAgger, and
+the choice of a trained model's action gain.
 
 Examples::
 
@@ -8,6 +9,7 @@ Examples::
     python -m imitation train --data data/paper --k-hops 2 --epochs 30 --out models/k2.pt
     python -m imitation dagger --data data/paper --init models/k2.pt --rounds 3 \\
         --episodes-per-round 500 --out models/k2-dagger.pt
+    python -m imitation gain --checkpoint models/k2-dagger.pt --gains 1 2 3 5 7 10 --write
 
 Config fields of the environment (`--n-robots`, `--sensing-radius`, ...) default to the paper
 config; `generate` stores them in the dataset's manifest, and `train`/`dagger` read them back.
@@ -23,8 +25,9 @@ from pathlib import Path
 
 from coverage_env.config import CoverageConfig
 from imitation.dataset import MANIFEST, generate, load
+from imitation.gain import select_action_gain
 from imitation.train import SCHEDULES, TrainConfig, checkpoint_metadata, dagger, train_bc
-from policies.gnn import GNNConfig, load_checkpoint, save_checkpoint
+from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
 
 
 def _env_arguments(parser: argparse.ArgumentParser) -> None:
@@ -117,7 +120,16 @@ def main(argv: list[str] | None = None) -> None:
     dag.add_argument("--validation-episodes", type=int, default=0,
                      help="score every round by mean final J on this many held-out episodes and keep the best")
     dag.add_argument("--validation-first-seed", type=int, default=2_000_000)
+    dag.add_argument("--action-gain", type=float, default=None,
+                     help="gain on the GNN's outputs while it drives and is scored (default: the --init checkpoint's)")
     _train_arguments(dag)
+
+    gain = commands.add_parser("gain", help="choose a checkpoint's action gain on held-out episodes")
+    gain.add_argument("--checkpoint", type=Path, required=True)
+    gain.add_argument("--gains", type=float, nargs="+", required=True, help="candidate gains")
+    gain.add_argument("--episodes", type=int, default=2000)
+    gain.add_argument("--first-seed", type=int, default=2_000_000, help="seeds of the held-out episodes")
+    gain.add_argument("--write", action="store_true", help="store the best gain in the checkpoint's metadata")
 
     args = parser.parse_args(argv)
     command = "python -m imitation " + shlex.join(argv)
@@ -136,21 +148,43 @@ def main(argv: list[str] | None = None) -> None:
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, summary, result, _train_config(args), command))
         print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
+    elif args.command == "gain":
+        _choose_gain(args, command)
     else:
         manifests = _manifests(args.data)
         env_config = _dataset_config(manifests)
         data = load(args.data)
         model, metadata = load_checkpoint(args.init)
+        action_gain = metadata.get("action_gain", 1.0) if args.action_gain is None else args.action_gain
         rollouts = args.rollouts or args.out.with_suffix(".rollouts")
         validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
         result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
                                 rollouts, _train_config(args), beta=args.beta, validation_seeds=validation,
-                                log_csv=args.log, tensorboard=args.tensorboard)
-        extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training")}
+                                log_csv=args.log, tensorboard=args.tensorboard, action_gain=action_gain)
+        extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training"),
+                 "action_gain": action_gain}
         summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, summary, result, _train_config(args), command, extra))
         print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
+
+
+def _choose_gain(args: argparse.Namespace, command: str) -> None:
+    """Sweep the candidate gains of `args.checkpoint`, print the table, and with --write store the best."""
+    model, metadata = load_checkpoint(args.checkpoint)
+    env_config = CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
+    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    best, table = select_action_gain(model, env_config, seeds, args.gains)
+    print(f"{'gain':>8}{'mean J':>10}{'s.e.':>8}{'median J':>10}")
+    for row in table:
+        print(f"{row['gain']:>8g}{row['mean']:>10.2f}{row['sem']:>8.2f}{row['median']:>10.2f}")
+    print(f"best gain {best:g} (highest mean final J over seeds {seeds[0]}-{seeds[-1]})")
+    if args.write:
+        kept = {key: value for key, value in metadata.items() if key not in RESERVED_METADATA}
+        kept["action_gain"] = best
+        kept["action_gain_selection"] = {"command": command, "seeds": [seeds[0], seeds[-1]], "sweep": table}
+        save_checkpoint(args.checkpoint, model, kept)
+        print(f"stored action_gain={best:g} in {args.checkpoint}")
 
 
 if __name__ == "__main__":

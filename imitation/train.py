@@ -204,6 +204,7 @@ def dagger(
     validation_seeds: Sequence[int] = (),
     log_csv: Path | None = None,
     tensorboard: Path | None = None,
+    action_gain: float = 1.0,
     progress: bool = True,
 ) -> tuple[TrainResult, list[dict]]:
     """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
@@ -214,14 +215,19 @@ def dagger(
     model and the initial one (recorded as round -1) are scored by their mean final J on those
     episodes (keep them apart from training and test seeds) and the best is returned; otherwise
     the last round's. Round i's training is logged to ``<log_csv stem>-round-<i>.csv`` and
-    ``<tensorboard>/round-<i>`` when those are given.
+    ``<tensorboard>/round-<i>`` when those are given. The GNN drives and is scored with
+    `action_gain` (see `policies.gnn.GNNPolicy`).
     """
     from policies import ExpertPolicy
 
     aggregate = {name: [array] for name, array in base_data.items()}
     record = []
     result = TrainResult(model, math.nan, -1)
-    best_reward = final_reward(GNNPolicy(model), env_config, validation_seeds) if validation_seeds else -math.inf
+
+    def validation_reward(candidate: CoverageGNN) -> float:
+        return final_reward(GNNPolicy(candidate, action_gain=action_gain), env_config, validation_seeds)
+
+    best_reward = validation_reward(model) if validation_seeds else -math.inf
     best = (copy.deepcopy(model), result)
     if validation_seeds:
         record.append({"round": -1, "episodes": len(base_data["seeds"]), "validation_final_reward": best_reward})
@@ -229,7 +235,7 @@ def dagger(
         seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
         labeler = ExpertPolicy(**(expert or {}))
         share = beta ** (round_index + 1) if beta > 0 else 0.0
-        driver = MixedDriver(labeler, GNNPolicy(model), share, seed=round_index)
+        driver = MixedDriver(labeler, GNNPolicy(model, action_gain=action_gain), share, seed=round_index)
         visited = rollout(env_config, seeds, labeler, driver=driver)
         save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config,
                        {"dagger_round": round_index, "expert_share": share, **(expert or {})})
@@ -244,7 +250,7 @@ def dagger(
         model = result.model
         entry = {"round": round_index, "episodes": len(merged["seeds"]), "expert_share": share, **result.summary()}
         if validation_seeds:
-            entry["validation_final_reward"] = final_reward(GNNPolicy(model), env_config, validation_seeds)
+            entry["validation_final_reward"] = validation_reward(model)
             if entry["validation_final_reward"] > best_reward:
                 best_reward, best = entry["validation_final_reward"], (copy.deepcopy(model), result)
         else:
@@ -275,14 +281,19 @@ class MixedDriver:
         return np.where(chosen[:, None, None], self.expert.act_batch(sim), learned)
 
 
-def final_reward(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> float:
-    """Mean coverage reward J at the end of one episode per seed, driven by `policy`."""
+def final_rewards(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> np.ndarray:
+    """(len(seeds),) coverage reward J at the end of one episode per seed, driven by `policy`."""
     sim = CoverageSim(env_config, n_envs=len(seeds))
     sim.reset(seeds=list(seeds))
     policy.reset_batch(sim)
     while not sim.truncated().all():
         sim.step(policy.act_batch(sim))
-    return float(sim.reward.mean())
+    return np.array(sim.reward, dtype=np.float64)
+
+
+def final_reward(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> float:
+    """Mean coverage reward J at the end of one episode per seed, driven by `policy`."""
+    return float(final_rewards(policy, env_config, seeds).mean())
 
 
 def checkpoint_metadata(env_config: CoverageConfig, data_summary: dict, result: TrainResult, train_config: TrainConfig,

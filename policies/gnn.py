@@ -72,6 +72,7 @@ __all__ = [
     "GNNConfig",
     "GNNPolicy",
     "GraphFilter",
+    "RESERVED_METADATA",
     "available_checkpoints",
     "load_checkpoint",
     "save_checkpoint",
@@ -84,6 +85,9 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 
 #: Version tag of the checkpoint layout written by `save_checkpoint`.
 CHECKPOINT_FORMAT = "coverage_env.gnn/1"
+
+#: Metadata keys `save_checkpoint` writes itself (a caller's metadata must not hold them).
+RESERVED_METADATA = frozenset({"format", "architecture", "coverage_env_version", "torch_version"})
 
 #: Pointwise nonlinearities σ selectable by name.
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
@@ -331,18 +335,27 @@ class GNNPolicy:
       ``sim.features()``, ``sim.moments.adjacency`` and ``sim.positions``. `reset_batch(sim)` stores
       ``sim.config.max_speed``.
 
-    Actions are the network outputs scaled down to norm ``max_speed`` (as `LloydPolicy` does; the
-    env would do the same), once `reset`/`reset_batch` has told the policy its limit; before that
-    ``max_speed`` is inf and the raw outputs are returned. `communication` (default True) governs
-    every call and overrides the model's own flag; None adopts ``model.communication``. After
-    `from_checkpoint`/`pretrained`, `metadata` holds the checkpoint's metadata.
+    Actions are the network outputs times `action_gain` (default 1), scaled down to norm
+    ``max_speed`` (as `LloydPolicy` does; the env would do the same), once `reset`/`reset_batch` has
+    told the policy its limit; before that ``max_speed`` is inf and the raw outputs are returned.
+    A gain above 1 undoes the shrinkage of a network trained by mean squared error on actions it
+    cannot fully predict: where the expert's goal is ambiguous the regression learns the average of
+    its max-speed moves, a shorter vector. The shipped checkpoints carry the gain selected for them
+    on held-out episodes (``metadata["action_gain"]``, see `imitation.gain`), and
+    `from_checkpoint`/`pretrained` adopt it unless given one. `communication` (default True)
+    governs every call and overrides the model's own flag; None adopts ``model.communication``.
+    After `from_checkpoint`/`pretrained`, `metadata` holds the checkpoint's metadata.
     """
 
-    def __init__(self, model: CoverageGNN, communication: bool | None = True) -> None:
+    def __init__(self, model: CoverageGNN, communication: bool | None = True, action_gain: float = 1.0) -> None:
         if not isinstance(model, CoverageGNN):
             raise ValueError(f"model must be a CoverageGNN, got {type(model).__name__}")
+        if isinstance(action_gain, bool) or not isinstance(action_gain, (int, float, np.integer, np.floating)) \
+                or not (math.isfinite(action_gain) and action_gain > 0):
+            raise ValueError(f"action_gain={action_gain!r}: must be a finite number > 0")
         self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
+        self.action_gain = float(action_gain)
         self.agents: list[str] | None = None
         self.max_speed = math.inf
         self.metadata: dict[str, Any] | None = None
@@ -350,19 +363,24 @@ class GNNPolicy:
     # -- construction
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, communication: bool | None = True, expected_config: Any = None, map_location: Any = "cpu"
+        cls, path: str | Path, communication: bool | None = True, expected_config: Any = None, map_location: Any = "cpu",
+        action_gain: float | None = None,
     ) -> "GNNPolicy":
-        """Load a checkpoint written by `save_checkpoint` (see `load_checkpoint`)."""
+        """Load a checkpoint written by `save_checkpoint` (see `load_checkpoint`). `action_gain`
+        None adopts the checkpoint's ``metadata["action_gain"]`` (1 where it has none)."""
         model, metadata = load_checkpoint(path, expected_config=expected_config, map_location=map_location)
-        policy = cls(model, communication=communication)
+        gain = metadata.get("action_gain", 1.0) if action_gain is None else action_gain
+        policy = cls(model, communication=communication, action_gain=gain)
         policy.metadata = metadata
         return policy
 
     @classmethod
     def pretrained(
-        cls, name: str, communication: bool | None = True, directory: str | Path | None = None, expected_config: Any = None
+        cls, name: str, communication: bool | None = True, directory: str | Path | None = None, expected_config: Any = None,
+        action_gain: float | None = None,
     ) -> "GNNPolicy":
-        """A shipped checkpoint ``{directory}/{name}.pt`` (default `CHECKPOINT_DIR`), e.g. "paper-k2".
+        """A shipped checkpoint ``{directory}/{name}.pt`` (default `CHECKPOINT_DIR`), e.g. "paper-k2",
+        with its selected action gain unless `action_gain` is given.
 
         An unknown name raises `ValueError` listing the available ones.
         """
@@ -371,7 +389,8 @@ class GNNPolicy:
         if name not in available:
             listing = ", ".join(repr(a) for a in available) if available else "none (no checkpoints installed)"
             raise ValueError(f"unknown pretrained GNN {name!r} in {directory}; available: {listing}")
-        return cls.from_checkpoint(directory / f"{name}.pt", communication=communication, expected_config=expected_config)
+        return cls.from_checkpoint(directory / f"{name}.pt", communication=communication, expected_config=expected_config,
+                                   action_gain=action_gain)
 
     # -- protocol
     def set_communication(self, enabled: bool) -> None:
@@ -434,7 +453,7 @@ class GNNPolicy:
         x = torch.as_tensor(features).to(param.device, param.dtype)
         with torch.no_grad():
             out = self.model(x, shift.to(param.device, param.dtype), communication=self.communication)
-        out = out.cpu().numpy().astype(np.float64)
+        out = out.cpu().numpy().astype(np.float64) * self.action_gain
         return limit_speed(out, self.max_speed)
 
 
@@ -490,8 +509,7 @@ def save_checkpoint(
 
     if not isinstance(model, CoverageGNN):
         raise ValueError(f"model must be a CoverageGNN, got {type(model).__name__}")
-    reserved = {"format", "architecture", "coverage_env_version", "torch_version"}
-    clash = sorted(reserved & set(metadata or {}))
+    clash = sorted(RESERVED_METADATA & set(metadata or {}))
     if clash:
         raise ValueError(f"metadata keys {clash} are reserved (written by save_checkpoint)")
     meta = {

@@ -259,6 +259,26 @@ def test_batched_sim_path(policy):
         sim.step(actions)
 
 
+def test_action_gain_scales_the_outputs_before_the_speed_limit():
+    torch.manual_seed(4)
+    model = CoverageGNN(GNNConfig(k_hops=1))
+    rng = np.random.default_rng(4)
+    adjacency, positions = random_graph(8, rng)
+    x = features(8, rng).astype(np.float32)
+    raw = GNNPolicy(model).act_batch(x, adjacency, positions)
+    tripled = GNNPolicy(model, action_gain=3).act_batch(x, adjacency, positions)
+    np.testing.assert_allclose(tripled, 3 * raw, rtol=1e-6, atol=1e-7)
+    limited = GNNPolicy(model, action_gain=3)
+    limited.max_speed = 0.5 * float(np.linalg.norm(raw, axis=-1).min())
+    out = limited.act_batch(x, adjacency, positions)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), limited.max_speed, rtol=1e-5)
+    np.testing.assert_allclose(out / np.linalg.norm(out, axis=-1, keepdims=True),
+                               raw / np.linalg.norm(raw, axis=-1, keepdims=True), rtol=1e-5, atol=1e-6)
+    for bad in (0, -1.0, math.nan, math.inf, True, "2"):
+        with pytest.raises(ValueError, match="action_gain"):
+            GNNPolicy(model, action_gain=bad)
+
+
 # --------------------------------------------------------------------------------- checkpoints
 def test_checkpoint_round_trip(tmp_path):
     torch.manual_seed(1)
@@ -313,5 +333,9 @@ def test_pretrained(tmp_path, monkeypatch):
     save_checkpoint(tmp_path / "paper-k1.pt", CoverageGNN(GNNConfig(k_hops=1)), {})
     assert gnn.available_checkpoints() == ["paper-k1", "paper-k2"]
     assert GNNPolicy.pretrained("paper-k2").model.config.k_hops == 2
+    assert GNNPolicy.pretrained("paper-k2").action_gain == 1.0
+    save_checkpoint(tmp_path / "paper-k0.pt", CoverageGNN(GNNConfig(k_hops=0)), {"action_gain": 4.0})
+    assert GNNPolicy.pretrained("paper-k0").action_gain == 4.0
+    assert GNNPolicy.pretrained("paper-k0", action_gain=2.0).action_gain == 2.0
     with pytest.raises(ValueError, match="'paper-k1', 'paper-k2'"):
         GNNPolicy.pretrained("nope")

@@ -126,14 +126,41 @@ def test_dagger_with_expert_mixing_keeps_the_round_with_the_best_validation_rewa
     base = load(tmp_path / "data")
     first = train_bc(base, GNNConfig(k_hops=1), TrainConfig(epochs=1, batch_size=8), progress=False)
     validation = [70, 71]
-    initial_reward = final_reward(GNNPolicy(first.model), SMALL, validation)
+    initial_reward = final_reward(GNNPolicy(first.model, action_gain=3), SMALL, validation)
+    assert initial_reward != final_reward(GNNPolicy(first.model), SMALL, validation)
     result, rounds = dagger(first.model, base, SMALL, rounds=2, episodes_per_round=2, first_seed=50,
                             out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8, lr=1e-2),
-                            expert=EXPERT, beta=0.5, validation_seeds=validation, progress=False)
+                            expert=EXPERT, beta=0.5, validation_seeds=validation, action_gain=3, progress=False)
     assert rounds[0] == {"round": -1, "episodes": 3, "validation_final_reward": initial_reward}
     assert [r["expert_share"] for r in rounds[1:]] == [0.5, 0.25]
     best = max(r["validation_final_reward"] for r in rounds)
-    assert final_reward(GNNPolicy(result.model), SMALL, validation) == pytest.approx(best, rel=1e-9)
+    assert final_reward(GNNPolicy(result.model, action_gain=3), SMALL, validation) == pytest.approx(best, rel=1e-9)
+
+
+def test_the_action_gain_with_the_best_validation_reward_is_chosen_and_stored(tmp_path, capsys):
+    from imitation.__main__ import main
+    from imitation.gain import select_action_gain
+    from imitation.train import final_rewards
+
+    generate(tmp_path / "data", SMALL, 3, shard_size=3, expert=EXPERT, workers=1, progress=False)
+    model = train_bc(load(tmp_path / "data"), GNNConfig(k_hops=1), TrainConfig(epochs=1, batch_size=8),
+                     progress=False).model
+    seeds, gains = [80, 81, 82], [0.5, 1.0, 4.0]
+    best, table = select_action_gain(model, SMALL, seeds, gains)
+    means = [final_rewards(GNNPolicy(model, action_gain=g), SMALL, seeds).mean() for g in gains]
+    assert [row["gain"] for row in table] == gains
+    np.testing.assert_allclose([row["mean"] for row in table], means, rtol=1e-12)
+    assert best == gains[int(np.argmax(means))]
+    with pytest.raises(ValueError, match="candidate"):
+        select_action_gain(model, SMALL, seeds, [])
+
+    path = save_checkpoint(tmp_path / "model.pt", model, {"env_config": SMALL, "note": "kept"})
+    main(["gain", "--checkpoint", str(path), "--gains", *map(str, gains), "--episodes", "3", "--first-seed", "80",
+          "--write"])
+    assert f"best gain {best:g}" in capsys.readouterr().out
+    policy = GNNPolicy.from_checkpoint(path)
+    assert policy.action_gain == best and policy.metadata["note"] == "kept"
+    assert policy.metadata["action_gain_selection"]["seeds"] == [80, 82]
 
 
 def test_cosine_schedule_decays_the_learning_rate_to_zero_and_training_is_seeded(tmp_path):

@@ -1,0 +1,46 @@
+"""Choosing a trained GNN's action gain (`policies.gnn.GNNPolicy`'s ``action_gain``) on held-out episodes.
+
+A network trained by mean squared error on the expert's max-speed moves learns their average where
+the goal is ambiguous, a shorter vector, so its robots crawl while the expert's would run. A gain g
+multiplies the outputs before the speed limit; `sweep_action_gain` scores each candidate g by the
+mean final coverage reward J over the same episodes and `select_action_gain` keeps the best.
+Keep the seeds apart from training and test seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from coverage_env.config import CoverageConfig
+from imitation.train import final_rewards
+from policies.gnn import CoverageGNN, GNNPolicy
+
+
+def sweep_action_gain(
+    model: CoverageGNN, env_config: CoverageConfig, seeds: Sequence[int], gains: Sequence[float],
+    communication: bool = True,
+) -> list[dict]:
+    """For each gain: {"gain", "mean", "sem", "median"} of the final J over `seeds`."""
+    if not len(seeds):
+        raise ValueError("sweep_action_gain needs at least one seed")
+    table = []
+    for gain in gains:
+        rewards = final_rewards(GNNPolicy(model, communication=communication, action_gain=gain), env_config, seeds)
+        table.append({"gain": float(gain), "mean": float(rewards.mean()),
+                      "sem": float(rewards.std(ddof=1) / np.sqrt(len(rewards))) if len(rewards) > 1 else float("nan"),
+                      "median": float(np.median(rewards))})
+    return table
+
+
+def select_action_gain(
+    model: CoverageGNN, env_config: CoverageConfig, seeds: Sequence[int], gains: Sequence[float],
+    communication: bool = True,
+) -> tuple[float, list[dict]]:
+    """The gain with the highest mean final J over `seeds`, and the sweep's table."""
+    if not len(gains):
+        raise ValueError("select_action_gain needs at least one candidate gain")
+    table = sweep_action_gain(model, env_config, seeds, gains, communication)
+    best = max(table, key=lambda row: row["mean"])
+    return best["gain"], table
