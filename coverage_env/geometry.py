@@ -135,6 +135,49 @@ def cell_moments(
     return moments
 
 
+def lloyd_iterations(
+    starts: np.ndarray,
+    tables: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    max_iterations: int,
+    tolerance: float,
+    slots: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Full-information Lloyd iterations p <- c(p) (whole Voronoi cells, r = ∞) on B configurations.
+
+    Each configuration iterates on its own, in one compiled loop (configurations spread over the
+    threads), until its largest coordinate step max_i ||p_i - c_i||_∞ falls below `tolerance`
+    (that last step is taken) or after `max_iterations`. The centroids are those of `cell_moments`
+    bit for bit; no graph and no costs are computed.
+
+    Args:
+        starts: (B, N, 2) initial configurations.
+        tables, origin, resolution, slots: as for `cell_moments`.
+        max_iterations: the most iterations per configuration (>= 0).
+        tolerance: the step below which a configuration stops (0: always `max_iterations`).
+
+    Returns:
+        The final configurations (B, N, 2) and the iterations each ran (B,).
+    """
+    positions = np.array(starts, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[-1] != 2:
+        raise ValueError(f"starts must be (B, N, 2), got {positions.shape}")
+    if max_iterations < 0:
+        raise ValueError(f"max_iterations={max_iterations}: must be >= 0")
+    batch = positions.shape[0]
+    if slots is None:
+        slots = np.zeros(batch, dtype=np.int64) if tables.shape[0] == 1 else np.arange(batch, dtype=np.int64)
+    else:
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
+    if len(slots) != batch or (slots.size and (slots.min() < 0 or slots.max() >= tables.shape[0])):
+        raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
+    iterations = np.zeros(batch, dtype=np.int64)
+    _lloyd_batch(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution), int(max_iterations),
+                 float(tolerance), iterations)
+    return positions, iterations
+
+
 def edge_list(adjacency: np.ndarray, positions: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Directed edge index (2, E), both directions, and weights scale·||p_i - p_j|| (E,) of one graph."""
     sources, targets = np.nonzero(adjacency)
@@ -361,6 +404,51 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
     _finish(p, h, radius, acc, out)
 
 
+@numba.njit(cache=True)
+def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
+    """Lloyd iterations on one configuration `p`, in place; returns how many ran."""
+    n = p.shape[0]
+    nx = table.shape[0]
+    x1 = x0 + nx * h
+    y1 = y0 + (table.shape[1] - 1) * h
+    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
+    capacity = n + 12
+    buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
+               np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
+    distance = np.empty(n)
+    order = np.empty(n, dtype=np.int64)
+    scratch = np.zeros((n, n), dtype=np.bool_)
+    acc = np.empty((n, _COLUMNS))
+    for iteration in range(max_iterations):
+        owner = _owners(p)
+        k_low[:] = 0
+        k_high[:] = -1
+        n_lower[:] = 0
+        n_upper[:] = 0
+        for i in range(n):
+            _cell(i, p, nx, x0, y0, x1, y1, h, False, owner, distance, order, *buffers, k_low, k_high, lower,
+                  n_lower, upper, n_upper, scratch)
+        acc[:] = 0.0
+        _integrate_rows(p, table, x0, y0, y1, h, np.inf, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc,
+                        False)
+        step = 0.0
+        for i in range(n):
+            if acc[i, _MASS_FULL] * h > 0.0:
+                for axis, column in ((0, _CX_FULL), (1, _CY_FULL)):
+                    centroid = acc[i, column] / acc[i, _MASS_FULL]
+                    step = max(step, abs(centroid - p[i, axis]))
+                    p[i, axis] = centroid
+        if step < tolerance:
+            return iteration + 1
+    return max_iterations
+
+
+@numba.njit(cache=True, parallel=True)
+def _lloyd_batch(positions, slots, tables, x0, y0, h, max_iterations, tolerance, iterations):
+    for b in numba.prange(positions.shape[0]):
+        iterations[b] = _lloyd_one(positions[b], tables[slots[b]], x0, y0, h, max_iterations, tolerance)
+
+
 @numba.njit(cache=True, parallel=True)
 def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, threads):
     """`_one_configuration` with its robots and rows spread over `threads` threads (one big
@@ -424,8 +512,9 @@ def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
 
 @numba.njit(cache=True)
 def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
-                    row_stop, acc):
-    """Add the moments of every cell over rows [row_start, row_stop) to `acc`, cell by cell."""
+                    row_stop, acc, with_cost=True):
+    """Add the moments of every cell over rows [row_start, row_stop) to `acc`, cell by cell (the
+    costs only `with_cost`)."""
     inv_h = 1.0 / h
     limited = radius < np.inf
     last_edge = table.shape[1] - 1
@@ -448,12 +537,12 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
             if m0 <= negligible:
                 continue
             m1 = b1 - a1
-            m2 = b2 - a2
             ddx = xc - px
             mass_full += m0
             x_full += xc * m0
             y_full += m1
-            cost += (ddx * ddx + row_variance) * m0 + m2 - 2.0 * py * m1 + py * py * m0
+            if with_cost:
+                cost += (ddx * ddx + row_variance) * m0 + (b2 - a2) - 2.0 * py * m1 + py * py * m0
             if limited and ddx * ddx <= radius * radius:
                 half = np.sqrt(radius * radius - ddx * ddx)
                 d_low = max(low, py - half)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from coverage_env.geometry import cell_moments
+from coverage_env.geometry import lloyd_iterations
 from coverage_env.sim import CoverageSim
 from policies.base import features_of, limit_speed
 
@@ -66,15 +66,9 @@ def lloyd_descent(
 
     Configurations (B, N, 2) in `starts` use the density tables `tables[slots[b]]`. A
     configuration stops moving once max_i ||p_i - c_i|| < `tolerance`; the loop ends when all have
-    stopped or after `max_iterations`. Returns the final configurations and the iterations run.
+    stopped or after `max_iterations`. Returns the final configurations and the iterations run
+    (the most any configuration ran). Each configuration iterates on its own in compiled code
+    (`coverage_env.geometry.lloyd_iterations`).
     """
-    positions = np.array(starts, dtype=np.float64)
-    running = np.arange(len(positions))
-    iterations = 0
-    while len(running) and iterations < max_iterations:
-        moments = cell_moments(positions[running], tables, origin, resolution, np.inf, slots[running], graph=False)
-        steps = moments.centroid_full - positions[running]
-        positions[running] = moments.centroid_full
-        iterations += 1
-        running = running[np.abs(steps).max(axis=(1, 2)) >= tolerance]
-    return positions, iterations
+    positions, iterations = lloyd_iterations(starts, tables, origin, resolution, max_iterations, tolerance, slots)
+    return positions, int(iterations.max()) if len(iterations) else 0

@@ -585,3 +585,53 @@ def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel()
         np.testing.assert_allclose(fast.cost, out[0, :, 6], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(fast.centroid, out[0, :, 1:3], rtol=1e-12)
         np.testing.assert_array_equal(fast.adjacency, adjacency[0])
+
+
+def _lloyd_by_cell_moments(starts, tables, domain, slots, max_iterations, tolerance):
+    """Reference: Lloyd iterations as repeated `cell_moments` calls, with per-configuration counts."""
+    positions = np.array(starts, dtype=float)
+    counts = np.zeros(len(positions), dtype=int)
+    running = np.arange(len(positions))
+    for _ in range(max_iterations):
+        if not len(running):
+            break
+        centroids = cell_moments(positions[running], tables, domain.origin, domain.resolution, INF, slots[running],
+                                 graph=False).centroid_full
+        steps = np.abs(centroids - positions[running]).max(axis=(1, 2))
+        positions[running] = centroids
+        counts[running] += 1
+        running = running[steps >= tolerance]
+    return positions, counts
+
+
+@pytest.mark.parametrize("max_iterations, tolerance", [(40, 1e-3), (25, 0.0), (0, 1e-3)])
+def test_lloyd_iterations_equal_repeated_cell_moments(max_iterations, tolerance):
+    from coverage_env.geometry import lloyd_iterations
+
+    setups = [mixture(0.1, seed) for seed in (1, 2)]
+    domain = setups[0][0]
+    tables = np.concatenate([s[2] for s in setups])
+    starts = np.stack([robots(seed) for seed in range(5)])
+    starts[0, 1] = starts[0, 0]  # a coincident pair: the second robot's cell is empty
+    starts[2, :, 1] = 20.0  # collinear along x: strip cells
+    slots = np.array([0, 1, 1, 0, 1])
+    want, counts = _lloyd_by_cell_moments(starts, tables, domain, slots, max_iterations, tolerance)
+    got, iterations = lloyd_iterations(starts, tables, domain.origin, domain.resolution, max_iterations, tolerance,
+                                       slots)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(iterations, counts)
+    if tolerance > 0 and max_iterations:
+        assert iterations.min() < max_iterations  # some configurations stopped early
+
+
+def test_lloyd_iterations_refuse_bad_arguments():
+    from coverage_env.geometry import lloyd_iterations
+
+    domain, _, tables = mixture(0.1, 1)
+    starts = np.stack([robots(0), robots(1)])
+    with pytest.raises(ValueError, match="max_iterations"):
+        lloyd_iterations(starts, tables, domain.origin, domain.resolution, -1, 0.0)
+    with pytest.raises(ValueError, match=r"\(B, N, 2\)"):
+        lloyd_iterations(starts[0], tables, domain.origin, domain.resolution, 5, 0.0)
+    with pytest.raises(ValueError, match="slots"):
+        lloyd_iterations(starts, tables, domain.origin, domain.resolution, 5, 0.0, slots=np.array([0, 3]))
