@@ -56,7 +56,9 @@ Which models: exp1, exp2's K = 2, exp3's r = 2 row and exp4's N = 10 row are one
 the shipped ``paper-k2`` (``GNNPolicy.pretrained``) when its recorded env config is the paper config,
 otherwise a K = 2 model trained through ``imitation`` at the mode's sizes and cached; exp2's K = 0
 and K = 1 likewise (``paper-k0``, ``paper-k1``). The other six models of exp3/exp4 are always
-trained (see `benchmarks.models`). Training datasets use seeds 0 .., the evaluations
+trained (see `benchmarks.models`). exp1, exp2 and the qualitative figures drive each model with its
+own action gain (the shipped models' selected one, 1 for a trained one); exp3 and exp4 drive every
+model with gain 1, so that their rows compare like with like. Training datasets use seeds 0 .., the evaluations
 ``--first-seed`` .., and the runner refuses overlapping ranges. The expert used for evaluation has
 M = 16 restarts (2 in tiny mode). Every GNN has the paper's architecture (L = 2, λ = 64, MLP 32) and
 `GNNConfig`'s fixed input scaling, whatever the training N and r.
@@ -290,7 +292,10 @@ def exp4(ctx: Context) -> dict:
 
 def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callable[[Any], str], quantity: str,
               title: str, symbol: str) -> dict:
-    """Train one K = 2 model per value of `field`, test every model on every value (and Lloyd)."""
+    """Train one K = 2 model per value of `field`, test every model on every value (and Lloyd).
+
+    Every model drives with its raw outputs (action gain 1): only the shipped models have a gain
+    selected for them, and a gain on one row alone would tilt the comparison."""
     folder = ctx.folder(name)
     configs = {v: ctx.base.replace(**{field: v}) for v in values}
     models = {}
@@ -304,8 +309,8 @@ def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callabl
     cells = [(i, j) for i in range(n) for j in range(n)]
     for i, j in tqdm(cells, desc=f"{name} cells", unit="cell", disable=not ctx.progress):
         v, w = values[i], values[j]
-        result = ctx.evaluate(folder, f"GNN_train-{symbol}{label(v)}_test-{symbol}{label(w)}", models[v].policy_copy(),
-                              models[v].identity, configs[w])
+        result = ctx.evaluate(folder, f"GNN_train-{symbol}{label(v)}_test-{symbol}{label(w)}",
+                              models[v].policy_copy(action_gain=1.0), f"{models[v].identity}:gain-1", configs[w])
         advantage = result.final_rewards - lloyd[w].final_rewards
         stats = _stats(advantage)
         for key in ("mean", "median", "stderr", "win_rate"):

@@ -130,9 +130,11 @@ class ResolvedModel:
     """A string that changes whenever the weights do (for caching evaluations)."""
     note: str = ""
 
-    def policy_copy(self, communication: bool = True) -> GNNPolicy:
-        """A fresh policy around the same weights (e.g. with communication ablated)."""
-        policy = GNNPolicy(self.policy.model, communication=communication)
+    def policy_copy(self, communication: bool = True, action_gain: float | None = None) -> GNNPolicy:
+        """A fresh policy around the same weights (e.g. with communication ablated), with the
+        model's own action gain unless `action_gain` is given."""
+        gain = self.policy.action_gain if action_gain is None else action_gain
+        policy = GNNPolicy(self.policy.model, communication=communication, action_gain=gain)
         policy.metadata = self.policy.metadata
         return policy
 

@@ -80,10 +80,13 @@ def test_all_in_tiny_mode_writes_every_figure_and_table_and_resumes(tmp_path, mo
 def test_model_cache_uses_a_matching_shipped_checkpoint_only(tmp_path):
     config = CoverageConfig(max_cycles=6)
     shipped = tmp_path / "shipped"
-    save_checkpoint(shipped / "paper-k2.pt", CoverageGNN(GNNConfig(k_hops=2)), {"env_config": config})
+    save_checkpoint(shipped / "paper-k2.pt", CoverageGNN(GNNConfig(k_hops=2)), {"env_config": config, "action_gain": 6.0})
     cache = ModelCache(tmp_path / "models", progress=False, shipped_dir=shipped)
     model = cache.resolve(ModelSpec(env=config, k_hops=2, shipped="paper-k2"))
     assert model.source == "shipped" and model.identity.startswith("shipped:paper-k2:")
+    ablated = model.policy_copy(communication=False)
+    assert ablated.action_gain == 6.0 and not ablated.communication  # the model's own gain by default
+    assert model.policy_copy(action_gain=1.0).action_gain == 1.0
 
     sizes = TrainingSizes(episodes=2, shard_size=2, expert_runs=1, expert_iterations=5, epochs=1, batch_size=8,
                           workers=1)
