@@ -22,6 +22,9 @@ A vertical bisector (robots at equal y) limits the cell's rows, and decides the 
 x by the lower-index tie rule. A row interval carrying less than 1e-12 of its row's mass is
 dropped: its moments would be differences of prefix sums below their rounding, i.e. noise.
 
+`lloyd_iterations` runs full-information Lloyd descent (p <- c(p), r = ∞) with the same two steps,
+each configuration in one compiled loop, for the expert's restarts.
+
 Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
 integrals, independent of the raster's extent along y.
 
@@ -148,8 +151,9 @@ def lloyd_iterations(
 
     Each configuration iterates on its own, in one compiled loop (configurations spread over the
     threads), until its largest coordinate step max_i ||p_i - c_i||_∞ falls below `tolerance`
-    (that last step is taken) or after `max_iterations`. The centroids are those of `cell_moments`
-    bit for bit; no graph and no costs are computed.
+    (that last step is taken) or after `max_iterations`. The centroids are those `cell_moments`
+    computes for a batch, bit for bit (for one large configuration alone it sums its rows over
+    threads, in another order); no graph and no costs are computed.
 
     Args:
         starts: (B, N, 2) initial configurations.
