@@ -84,7 +84,8 @@ def test_generation_with_other_settings_in_the_same_folder_is_refused(tmp_path):
 
 def test_killed_generation_resumes_without_loss_or_duplicates(tmp_path):
     folder = tmp_path / "killed"
-    command = [sys.executable, "-m", "imitation", "generate", "--out", str(folder), "--episodes", "6",
+    episodes = 40  # enough that the kill lands mid-way however fast the expert is
+    command = [sys.executable, "-m", "imitation", "generate", "--out", str(folder), "--episodes", str(episodes),
                "--shard-size", "1", "--workers", "1", "--expert-runs", "2", "--max-cycles", "8"]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
@@ -96,12 +97,12 @@ def test_killed_generation_resumes_without_loss_or_duplicates(tmp_path):
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     partial = json.loads((folder / MANIFEST).read_text())
-    assert 2 <= partial["episodes"] < 6, "generation finished before it could be killed"
+    assert 2 <= partial["episodes"] < episodes, "generation finished before it could be killed"
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     resumed = load(folder)
-    np.testing.assert_array_equal(resumed["seeds"], np.arange(6))
+    np.testing.assert_array_equal(resumed["seeds"], np.arange(episodes))
     clean = tmp_path / "clean"
-    generate(clean, SMALL, 6, shard_size=1, expert={"n_runs": 2}, workers=1, progress=False)
+    generate(clean, SMALL, episodes, shard_size=1, expert={"n_runs": 2}, workers=1, progress=False)
     _same(resumed, load(clean))
 
 
