@@ -120,8 +120,10 @@ def main(argv: list[str] | None = None) -> None:
     dag.add_argument("--validation-episodes", type=int, default=0,
                      help="score every round by mean final J on this many held-out episodes and keep the best")
     dag.add_argument("--validation-first-seed", type=int, default=2_000_000)
-    dag.add_argument("--action-gain", type=float, default=None,
-                     help="gain on the GNN's outputs while it drives and is scored (default: the --init checkpoint's)")
+    dag.add_argument("--action-gain", type=float, default=1.0,
+                     help="gain on the GNN's outputs while it drives and is scored (default 1, the raw outputs: "
+                          "with the shipped models' gains in the loop DAgger made them worse); choose the deployed "
+                          "gain afterwards with `gain`")
     _train_arguments(dag)
 
     gain = commands.add_parser("gain", help="choose a checkpoint's action gain on held-out episodes")
@@ -155,14 +157,13 @@ def main(argv: list[str] | None = None) -> None:
         env_config = _dataset_config(manifests)
         data = load(args.data)
         model, metadata = load_checkpoint(args.init)
-        action_gain = metadata.get("action_gain", 1.0) if args.action_gain is None else args.action_gain
         rollouts = args.rollouts or args.out.with_suffix(".rollouts")
         validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
         result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
                                 rollouts, _train_config(args), beta=args.beta, validation_seeds=validation,
-                                log_csv=args.log, tensorboard=args.tensorboard, action_gain=action_gain)
+                                log_csv=args.log, tensorboard=args.tensorboard, action_gain=args.action_gain)
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training"),
-                 "action_gain": action_gain}
+                 "action_gain": args.action_gain}
         summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, summary, result, _train_config(args), command, extra))
