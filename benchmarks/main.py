@@ -1,7 +1,7 @@
 """`python -m benchmarks main`: the README's main job.
 
 Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning, and
-``"paper-k2-dagger"``), Lloyd's algorithm and the clairvoyant expert on the paper config from
+``"paper-k2-dagger"``, each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on the paper config from
 identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
 fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians); writes
 the results (`comparison.json` among them), the figures and a picture of one episode of each
