@@ -110,12 +110,7 @@ def cell_moments(
     if single:
         positions = positions[None]
     batch, n_robots = positions.shape[:2]
-    if slots is None:
-        slots = np.zeros(batch, dtype=np.int64) if tables.shape[0] == 1 else np.arange(batch, dtype=np.int64)
-    else:
-        slots = np.ascontiguousarray(slots, dtype=np.int64)
-    if len(slots) != batch or (slots.size and (slots.min() < 0 or slots.max() >= tables.shape[0])):
-        raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
+    slots = _raster_slots(slots, batch, tables.shape[0])
     out = np.empty((batch, n_robots, _COLUMNS))
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
     arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
@@ -170,16 +165,22 @@ def lloyd_iterations(
     if max_iterations < 0:
         raise ValueError(f"max_iterations={max_iterations}: must be >= 0")
     batch = positions.shape[0]
-    if slots is None:
-        slots = np.zeros(batch, dtype=np.int64) if tables.shape[0] == 1 else np.arange(batch, dtype=np.int64)
-    else:
-        slots = np.ascontiguousarray(slots, dtype=np.int64)
-    if len(slots) != batch or (slots.size and (slots.min() < 0 or slots.max() >= tables.shape[0])):
-        raise ValueError(f"slots must hold {batch} indices into {tables.shape[0]} density rasters")
+    slots = _raster_slots(slots, batch, tables.shape[0])
     iterations = np.zeros(batch, dtype=np.int64)
     _lloyd_batch(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution), int(max_iterations),
                  float(tolerance), iterations)
     return positions, iterations
+
+
+def _raster_slots(slots: np.ndarray | None, batch: int, rasters: int) -> np.ndarray:
+    """`slots` as int64 indices of the raster each of `batch` configurations uses, checked; None:
+    raster b for configuration b when there are `batch` rasters, raster 0 for all when one."""
+    if slots is None:
+        return np.zeros(batch, dtype=np.int64) if rasters == 1 else np.arange(batch, dtype=np.int64)
+    slots = np.ascontiguousarray(slots, dtype=np.int64)
+    if len(slots) != batch or (slots.size and (slots.min() < 0 or slots.max() >= rasters)):
+        raise ValueError(f"slots must hold {batch} indices into {rasters} density rasters")
+    return slots
 
 
 def edge_list(adjacency: np.ndarray, positions: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -386,6 +387,15 @@ def _cell_arrays(n):
 
 
 @numba.njit(cache=True)
+def _clip_buffers(n):
+    """The two polygons `_cell` clips between (x, y and edge tags each). A clip adds at most one
+    vertex to the 4-vertex box: n - 1 bisectors and 4 domain sides leave at most n + 7."""
+    capacity = n + 12
+    return (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
+            np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
+
+
+@numba.njit(cache=True)
 def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
     n = p.shape[0]
     nx = table.shape[0]
@@ -393,9 +403,7 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
     y1 = y0 + (table.shape[1] - 1) * h
     owner = _owners(p)
     k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
-    capacity = n + 12
-    buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
-               np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
+    buffers = _clip_buffers(n)
     distance = np.empty(n)
     order = np.empty(n, dtype=np.int64)
     for i in range(n):
@@ -416,9 +424,7 @@ def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
     x1 = x0 + nx * h
     y1 = y0 + (table.shape[1] - 1) * h
     k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
-    capacity = n + 12
-    buffers = (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
-               np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
+    buffers = _clip_buffers(n)
     distance = np.empty(n)
     order = np.empty(n, dtype=np.int64)
     scratch = np.zeros((n, n), dtype=np.bool_)
@@ -463,12 +469,10 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     y1 = y0 + (table.shape[1] - 1) * h
     owner = _owners(p)
     k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
-    capacity = n + 12
     for i in numba.prange(n):
-        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, np.empty(n), np.empty(n, dtype=np.int64),
-              np.empty(capacity), np.empty(capacity),
-              np.empty(capacity, dtype=np.int64), np.empty(capacity), np.empty(capacity),
-              np.empty(capacity, dtype=np.int64), k_low, k_high, lower, n_lower, upper, n_upper, adjacency)
+        buffers = _clip_buffers(n)
+        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, np.empty(n), np.empty(n, dtype=np.int64), *buffers, k_low,
+              k_high, lower, n_lower, upper, n_upper, adjacency)
     if graph:
         _link_coincident(owner, adjacency)
     chunks = max(1, min(threads, nx))

@@ -96,6 +96,11 @@ N_FEATURES = 3  # [p - c (2), m (1)]
 N_ACTIONS = 2
 
 
+def _is_number(value: Any) -> bool:
+    """A real number: Python or numpy, int or float, but not bool."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
 # --------------------------------------------------------------------------------------- config
 @dataclass(frozen=True)
 class GNNConfig:
@@ -151,7 +156,7 @@ class GNNConfig:
             raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
         for name in ("edge_scale", "offset_scale", "mass_scale"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool):
+            if not _is_number(value):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be a number")
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be finite and > 0")
@@ -358,8 +363,7 @@ class GNNPolicy:
     def __init__(self, model: CoverageGNN, communication: bool | None = True, action_gain: float = 1.0) -> None:
         if not isinstance(model, CoverageGNN):
             raise ValueError(f"model must be a CoverageGNN, got {type(model).__name__}")
-        if isinstance(action_gain, bool) or not isinstance(action_gain, (int, float, np.integer, np.floating)) \
-                or not (math.isfinite(action_gain) and action_gain > 0):
+        if not (_is_number(action_gain) and math.isfinite(action_gain) and action_gain > 0):
             raise ValueError(f"action_gain={action_gain!r}: must be a finite number > 0")
         self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
