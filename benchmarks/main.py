@@ -3,9 +3,9 @@
 Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning, and
 ``"paper-k2-dagger"``, each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on the paper config from
 identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
-fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians); writes
-the results (`comparison.json` among them), the figures and a picture of one episode of each
-controller.
+fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians), each
+with a 95 % confidence interval from a paired bootstrap over the episodes; writes the results
+(`comparison.json` among them), the figures and a picture of one episode of each controller.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import bootstrap
 
 from benchmarks.baselines import write_results
 from benchmarks.evaluate import evaluate
@@ -49,29 +50,57 @@ def run(args: argparse.Namespace) -> None:
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
     comparison = compare_to_baselines(results)
     for name, row in comparison.items():
-        print(f"{name}: beats Lloyd in {100 * row['beats_lloyd']:.0f} % of episodes; closes "
-              f"{100 * row['gap_closed_mean']:.1f} % of the mean and {100 * row['gap_closed_median']:.1f} % "
-              f"of the median Lloyd -> expert gap")
+        print(f"{name}: beats Lloyd in {_percent(row, 'beats_lloyd', 0)} of episodes; closes "
+              f"{_percent(row, 'gap_closed_mean', 1)} of the mean and {_percent(row, 'gap_closed_median', 1)} "
+              f"of the median Lloyd -> expert gap (95 % bootstrap intervals)")
     (args.out / "comparison.json").write_text(json.dumps(comparison, indent=2))
     picture = args.out / "episode.png"
     draw_episode(policies, config, args.first_seed, picture)
     print(f"wrote {picture}")
 
 
-def compare_to_baselines(results: dict) -> dict:
-    """Per learned controller: share of episodes beating Lloyd, and the gap to the expert closed."""
+def compare_to_baselines(results: dict, resamples: int = 9999, seed: int = 0) -> dict:
+    """Per learned controller: share of episodes beating Lloyd, and the gap to the expert closed.
+
+    Every figure ``X`` comes with ``X_ci95``, the 95 % percentile interval of `resamples` paired
+    bootstrap resamples of the episodes (`scipy.stats.bootstrap`; the same episodes for the
+    controller, Lloyd and the expert in each resample, as they share their starts).
+    """
     lloyd, expert = results["Lloyd"].final_rewards, results["Expert"].final_rewards
+    figures = {"beats_lloyd": _beats_lloyd, "gap_closed_mean": _gap_closed(np.mean),
+               "gap_closed_median": _gap_closed(np.median)}
     comparison = {}
     for name, result in results.items():
         if name in ("Lloyd", "Expert"):
             continue
-        final = result.final_rewards
-        comparison[name] = {
-            "beats_lloyd": float(np.mean(final > lloyd)),
-            "gap_closed_mean": float((final.mean() - lloyd.mean()) / (expert.mean() - lloyd.mean())),
-            "gap_closed_median": float((np.median(final) - np.median(lloyd)) / (np.median(expert) - np.median(lloyd))),
-        }
+        episodes = (result.final_rewards, lloyd, expert)
+        row = {}
+        for figure, statistic in figures.items():
+            row[figure] = float(statistic(*episodes))
+            interval = bootstrap(episodes, statistic, n_resamples=resamples, vectorized=True, paired=True,
+                                 axis=-1, method="percentile", rng=np.random.default_rng(seed)).confidence_interval
+            row[f"{figure}_ci95"] = [float(interval.low), float(interval.high)]
+        comparison[name] = row
     return comparison
+
+
+def _beats_lloyd(final: np.ndarray, lloyd: np.ndarray, expert: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(final > lloyd, axis=axis)
+
+
+def _gap_closed(centre):
+    """(centre(final) - centre(lloyd)) / (centre(expert) - centre(lloyd)) over the episode axis."""
+
+    def statistic(final: np.ndarray, lloyd: np.ndarray, expert: np.ndarray, axis: int = -1) -> np.ndarray:
+        base = centre(lloyd, axis=axis)
+        return (centre(final, axis=axis) - base) / (centre(expert, axis=axis) - base)
+
+    return statistic
+
+
+def _percent(row: dict, figure: str, decimals: int) -> str:
+    low, high = row[f"{figure}_ci95"]
+    return f"{100 * row[figure]:.{decimals}f} % [{100 * low:.{decimals}f}, {100 * high:.{decimals}f}]"
 
 
 def draw_episode(policies: dict, config: CoverageConfig, seed: int, path: Path) -> None:

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
 
 from benchmarks.__main__ import main
+from benchmarks.main import compare_to_baselines
 from coverage_env.config import CoverageConfig
 from policies.gnn import GNNPolicy, available_checkpoints
 
@@ -23,5 +28,45 @@ def test_main_job_writes_table_comparison_and_pictures(tmp_path, capsys):
     assert "GNN (K=2)" in printed and "beats Lloyd" in printed
     comparison = json.loads((tmp_path / "comparison.json").read_text())
     assert set(comparison) == {"GNN (K=2)", "GNN (K=2, DAgger)"}
+    for row in comparison.values():
+        for figure in ("beats_lloyd", "gap_closed_mean", "gap_closed_median"):
+            low, high = row[f"{figure}_ci95"]
+            assert low <= row[figure] <= high
     for name in ("summary.json", "final.csv", "reward_vs_time.png", "episode.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def _results(final, lloyd, expert) -> dict:
+    return {name: SimpleNamespace(final_rewards=np.asarray(rewards, dtype=float))
+            for name, rewards in (("Lloyd", lloyd), ("GNN", final), ("Expert", expert))}
+
+
+def test_comparison_of_a_controller_halfway_between_lloyd_and_the_expert_in_every_episode():
+    lloyd = -np.random.default_rng(0).gamma(2.0, 50.0, size=60)
+    expert, halfway = lloyd + 40.0, lloyd + 20.0
+    row = compare_to_baselines(_results(halfway, lloyd, expert))["GNN"]
+    # Every resample keeps the per-episode offsets, so the intervals collapse onto the exact values.
+    for figure, exact in (("beats_lloyd", 1.0), ("gap_closed_mean", 0.5), ("gap_closed_median", 0.5)):
+        assert row[figure] == pytest.approx(exact)
+        assert row[f"{figure}_ci95"] == pytest.approx([exact, exact])
+
+
+def test_comparison_intervals_bracket_the_estimate_shrink_with_more_episodes_and_repeat():
+    rng = np.random.default_rng(1)
+
+    def episodes(n):
+        lloyd = -rng.gamma(2.0, 80.0, size=n)
+        expert = -rng.gamma(2.0, 0.5, size=n)
+        final = lloyd + rng.uniform(-0.3, 1.0, size=n) * (expert - lloyd)
+        return _results(final, lloyd, expert)
+
+    few, many = episodes(25), episodes(400)
+    rows = [compare_to_baselines(results)["GNN"] for results in (few, many)]
+    for figure in ("beats_lloyd", "gap_closed_mean", "gap_closed_median"):
+        for row in rows:
+            low, high = row[f"{figure}_ci95"]
+            assert low <= row[figure] <= high
+        widths = [row[f"{figure}_ci95"][1] - row[f"{figure}_ci95"][0] for row in rows]
+        assert widths[1] < widths[0]
+    assert 0.0 < rows[1]["gap_closed_mean_ci95"][0] < 0.35 < rows[1]["gap_closed_mean_ci95"][1] < 1.0
+    assert compare_to_baselines(few) == compare_to_baselines(few)
