@@ -1,6 +1,7 @@
 """`python -m benchmarks COMMAND`: experiments, baselines and performance figures.
 
-Commands: main (the README's main job), baselines, perf, calibrate.
+Commands: main (the README's main job), baselines, perf, calibrate, exploration, and the paper's
+experiments exp1-exp4, qualitative and all.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ COMMANDS = {
     "baselines": "benchmarks.baselines",
     "perf": "benchmarks.perf",
     "calibrate": "benchmarks.calibrate",
+    "exploration": "benchmarks.exploration",
     "exp1": "benchmarks.experiments",
     "exp2": "benchmarks.experiments",
     "exp3": "benchmarks.experiments",

@@ -1,0 +1,145 @@
+"""`python -m benchmarks exploration`: where a controller's cost comes from.
+
+A decentralized controller can only cover a peak that some robot has sensed. `explore` runs one
+episode per seed and records, per episode, how many peaks no robot ever had within sensing range
+(``never_sensed``), how many were sensed at some step but are not covered at the end
+(``sensed_then_left``), and how the robots moved: mean path length, mean net displacement and the
+share of consecutive moves that reverse direction (negative dot product). `cost_by_unsensed_peaks`
+splits the total cost -Σ J by the number of peaks never sensed.
+
+Example: ``python -m benchmarks exploration --policy paper-k2-dagger --episodes 1000``
+(the default seeds, 2,000,000 on, are the validation range: no training and no test seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from coverage_env.config import CoverageConfig
+from coverage_env.sim import CoverageSim
+
+_MOVING = 1e-3
+
+
+@dataclass(frozen=True)
+class ExplorationRecord:
+    """Per-episode results of `explore`.
+
+    Attributes:
+        final_rewards: (E,) J at the end.
+        never_sensed: (E,) peaks that no robot had within sensing range at any step t = 0 .. T.
+        sensed_then_left: (E,) peaks sensed at some step but not covered at the end.
+        path_length: (E,) distance travelled, mean over robots.
+        net_displacement: (E,) distance from start to end, mean over robots.
+        reversals: (E,) share of pairs of consecutive moves (both longer than 1e-3) whose dot
+            product is negative (NaN where no robot made two such moves).
+    """
+
+    final_rewards: np.ndarray
+    never_sensed: np.ndarray
+    sensed_then_left: np.ndarray
+    path_length: np.ndarray
+    net_displacement: np.ndarray
+    reversals: np.ndarray
+
+
+def explore(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> ExplorationRecord:
+    """Run `policy` (batched protocol) for one episode per seed and record its exploration."""
+    if config.density is not None:
+        raise ValueError("explore needs mixture peaks; this config has a user density raster")
+    sim = CoverageSim(config, n_envs=len(seeds))
+    sim.reset(seeds=list(seeds))
+    policy.reset_batch(sim)
+    start = sim.positions.copy()
+    ever_sensed = _sensed(sim)
+    path = np.zeros(sim.positions.shape[:2])
+    reversed_moves = np.zeros(sim.n_envs)
+    move_pairs = np.zeros(sim.n_envs)
+    previous = None
+    while not sim.truncated().all():
+        before = sim.positions.copy()
+        sim.step(policy.act_batch(sim))
+        move = sim.positions - before
+        length = np.linalg.norm(move, axis=-1)
+        path += length
+        if previous is not None:
+            both = (length > _MOVING) & (np.linalg.norm(previous, axis=-1) > _MOVING)
+            reversed_moves += (both & (np.einsum("bnk,bnk->bn", move, previous) < 0)).sum(-1)
+            move_pairs += both.sum(-1)
+        previous = move
+        ever_sensed |= _sensed(sim)
+    covered = _sensed(sim)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        reversals = np.where(move_pairs > 0, reversed_moves / move_pairs, np.nan)
+    return ExplorationRecord(
+        final_rewards=np.array(sim.reward, dtype=np.float64),
+        never_sensed=(~ever_sensed).sum(-1),
+        sensed_then_left=(ever_sensed & ~covered).sum(-1),
+        path_length=path.mean(-1),
+        net_displacement=np.linalg.norm(sim.positions - start, axis=-1).mean(-1),
+        reversals=reversals,
+    )
+
+
+def _sensed(sim: CoverageSim) -> np.ndarray:
+    """(B, K) whether each peak's mean is within sensing range of some robot."""
+    gaps = np.linalg.norm(sim.means[:, :, None, :] - sim.positions[:, None, :, :], axis=-1)
+    return gaps.min(axis=-1) <= sim.config.sensing_radius
+
+
+def cost_by_unsensed_peaks(record: ExplorationRecord) -> list[dict[str, float]]:
+    """One row per number k of peaks never sensed that occurs: episodes, mean J, share of the cost."""
+    total_cost = -record.final_rewards.sum()
+    rows = []
+    for k in np.unique(record.never_sensed):
+        chosen = record.never_sensed == k
+        rows.append({
+            "never_sensed": int(k),
+            "episodes": int(chosen.sum()),
+            "mean_final_reward": float(record.final_rewards[chosen].mean()),
+            "cost_share": float(-record.final_rewards[chosen].sum() / total_cost) if total_cost else float("nan"),
+        })
+    return rows
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", default="paper-k2-dagger",
+                        help="a shipped GNN checkpoint name or path, or 'lloyd' or 'expert' (default paper-k2-dagger)")
+    parser.add_argument("--action-gain", type=float, default=None,
+                        help="a GNN's action gain (default: the one stored in its checkpoint)")
+    parser.add_argument("--episodes", type=int, default=1000, help="episodes (default 1000)")
+    parser.add_argument("--first-seed", type=int, default=2_000_000, help="seed of the first episode")
+
+
+def make_policy(name: str, action_gain: float | None) -> Any:
+    """'lloyd', 'expert', or a GNN checkpoint (shipped name or path)."""
+    from policies import ExpertPolicy, LloydPolicy
+    from policies.gnn import GNNPolicy, available_checkpoints
+
+    if name == "lloyd":
+        return LloydPolicy()
+    if name == "expert":
+        return ExpertPolicy()
+    if name in available_checkpoints():
+        return GNNPolicy.pretrained(name, action_gain=action_gain)
+    return GNNPolicy.from_checkpoint(name, action_gain=action_gain)
+
+
+def run(args: argparse.Namespace) -> None:
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+    seeds = range(args.first_seed, args.first_seed + args.episodes)
+    record = explore(make_policy(args.policy, args.action_gain), CoverageConfig(), seeds)
+    print(f"{args.policy} on seeds {seeds.start}-{seeds.stop - 1}: mean final J {record.final_rewards.mean():.2f}")
+    print(f"peaks never sensed per episode {record.never_sensed.mean():.2f}, "
+          f"sensed and then left {record.sensed_then_left.mean():.2f}")
+    print(f"per robot: path {record.path_length.mean():.2f}, net displacement {record.net_displacement.mean():.2f}, "
+          f"reversing moves {100 * np.nanmean(record.reversals):.1f} %")
+    print(f"{'never sensed':>12} {'episodes':>9} {'mean J':>9} {'cost share':>11}")
+    for row in cost_by_unsensed_peaks(record):
+        print(f"{row['never_sensed']:>12} {row['episodes']:>9} {row['mean_final_reward']:>9.2f} "
+              f"{100 * row['cost_share']:>10.1f} %")
