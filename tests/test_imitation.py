@@ -84,7 +84,7 @@ def test_generation_with_other_settings_in_the_same_folder_is_refused(tmp_path):
 
 def test_killed_generation_resumes_without_loss_or_duplicates(tmp_path):
     folder = tmp_path / "killed"
-    episodes = 40  # enough that the kill lands mid-way however fast the expert is
+    episodes = 200  # written at 100-160 episodes/s here: the kill lands over a second before the end
     command = [sys.executable, "-m", "imitation", "generate", "--out", str(folder), "--episodes", str(episodes),
                "--shard-size", "1", "--workers", "1", "--expert-runs", "2", "--max-cycles", "8"]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
