@@ -1,8 +1,9 @@
 """`python -m benchmarks main`: the README's main job.
 
-Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning, and
-``"paper-k2-dagger"``, each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on the paper config from
-identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
+Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning,
+``"paper-k2-dagger"``, and ``"paper-k2-area"``, which also takes the area offsets p - g beyond the
+paper's input; each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on
+the paper config from identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
 fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians), each
 with a 95 % confidence interval from a paired bootstrap over the episodes; writes the results
 (`comparison.json` among them), the figures and a picture of one episode of each controller.
@@ -31,13 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def controllers() -> dict:
-    """Lloyd, the shipped K = 2 GNNs (behaviour cloning, and after DAgger) and the expert."""
+    """Lloyd, the shipped K = 2 GNNs (behaviour cloning, after DAgger, with area offsets) and the expert."""
     from policies.gnn import GNNPolicy
 
     return {
         "Lloyd": LloydPolicy(),
         "GNN (K=2)": GNNPolicy.pretrained("paper-k2"),
         "GNN (K=2, DAgger)": GNNPolicy.pretrained("paper-k2-dagger"),
+        "GNN (K=2, area offsets)": GNNPolicy.pretrained("paper-k2-area"),
         "Expert": ExpertPolicy(),
     }
 

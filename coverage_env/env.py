@@ -213,6 +213,11 @@ class CoverageEnv(ParallelEnv):
         """Fraction of the mixture's peaks within `sensing_radius` of some robot."""
         return float(self.sim.peaks_covered()[0])
 
+    def area_offsets(self) -> np.ndarray:
+        """(N, 2) each robot's p - g (see `coverage_env.sim`), computed on demand: a local quantity
+        (its own cell ∩ disk), for controllers that take it as an input."""
+        return self.sim.area_offsets()[0]
+
     def graph(self) -> tuple[np.ndarray, np.ndarray]:
         """Voronoi-neighbour (Delaunay) graph: edge index (2, E), both directions, and weights
         C·||p_i - p_j|| (E,), C = `sim.edge_scale` (`edge_scale` or sqrt(N / area))."""

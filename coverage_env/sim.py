@@ -15,6 +15,12 @@ attribute            shape               meaning
 ``reward``           (B,) float64        the coverage reward J(p) at the current positions
 ===================  ==================  ==================================================
 
+`area_offsets()` gives, on demand, each robot's p - g: g is the centroid of V_i ∩ A_i(r) by area
+(the uniform density on the domain), so p - g points from the robot into the part of its sensed
+cell that is empty of other robots' cells. It is an optional GNN input beyond the paper (see
+`policies.gnn.GNNConfig.area_offsets`); `area_offsets(positions, domain, r)` computes it for any
+stack of configurations.
+
 Each environment owns a `numpy.random.Generator`; resetting environment b with seed s draws its
 density and start from ``default_rng(s)`` alone, so results do not depend on the batch size.
 """
@@ -33,6 +39,7 @@ from coverage_env.geometry import CellMoments, cell_moments, edge_list
 from coverage_env.oracle import Oracle
 
 _START_ATTEMPTS = 1000
+_AREA_CHUNK = 65536  # configurations per kernel call of `area_offsets` (bounds its memory)
 
 
 class CoverageSim:
@@ -195,6 +202,10 @@ class CoverageSim:
         feats[..., 2] = self.moments.mass
         return np.clip(feats, low, high, out=feats)
 
+    def area_offsets(self) -> np.ndarray:
+        """(B, N, 2) float32 p - g(r), g the area centroid of V_i ∩ A_i(r) (see the module doc)."""
+        return area_offsets(self.positions, self.domain, self.config.sensing_radius)
+
     def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of one robot's features: |p - c| within the domain's extent, m in [0, 1]."""
         low, high = self._feature_bounds
@@ -227,6 +238,23 @@ class CoverageSim:
         density.flags.writeable = False
         tables.flags.writeable = False
         return Oracle(density, self.domain, mixture, tables)
+
+
+def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float) -> np.ndarray:
+    """(..., N, 2) float32 p - g for configurations (..., N, 2) of N robots in `domain`, where g is
+    the centroid by area of robot i's Voronoi cell ∩ its sensing disk of radius `sensing_radius`."""
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim < 2 or positions.shape[-1] != 2:
+        raise ValueError(f"area_offsets: positions must be (..., N, 2), got {positions.shape}")
+    flat = positions.reshape(-1, *positions.shape[-2:])
+    tables = row_tables(normalize(domain.mask.astype(np.float64), domain), domain)[None]
+    offsets = np.empty(flat.shape, dtype=np.float32)
+    for begin in range(0, len(flat), _AREA_CHUNK):
+        chunk = flat[begin : begin + _AREA_CHUNK]
+        slots = np.zeros(len(chunk), dtype=np.int64)
+        moments = cell_moments(chunk, tables, domain.origin, domain.resolution, sensing_radius, slots, graph=False)
+        offsets[begin : begin + len(chunk)] = chunk - moments.centroid
+    return offsets.reshape(positions.shape)
 
 
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:

@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from coverage_env.config import CoverageConfig
-from imitation.dataset import MANIFEST, generate, load
+from imitation.dataset import MANIFEST, generate, load, with_area_offsets
 from imitation.gain import select_action_gain
 from imitation.train import SCHEDULES, TrainConfig, checkpoint_metadata, dagger, train_bc
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
@@ -105,6 +105,8 @@ def main(argv: list[str] | None = None) -> None:
     train.add_argument("--width", type=int, default=64)
     train.add_argument("--layers", type=int, default=2)
     train.add_argument("--edge-scale", type=float, default=GNNConfig().edge_scale)
+    train.add_argument("--area-offsets", action="store_true",
+                       help="beyond the paper: also feed each robot p - g (see policies.gnn)")
     _train_arguments(train)
 
     dag = commands.add_parser("dagger", help="DAgger rounds starting from a checkpoint")
@@ -144,7 +146,10 @@ def main(argv: list[str] | None = None) -> None:
         manifests = _manifests(args.data)
         env_config = _dataset_config(manifests)
         data = load(args.data)
-        architecture = GNNConfig(k_hops=args.k_hops, width=args.width, layers=args.layers, edge_scale=args.edge_scale)
+        architecture = GNNConfig(k_hops=args.k_hops, width=args.width, layers=args.layers, edge_scale=args.edge_scale,
+                                 area_offsets=args.area_offsets)
+        if architecture.area_offsets:
+            data = with_area_offsets(data, env_config)
         result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
         summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,

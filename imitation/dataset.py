@@ -19,6 +19,9 @@ array            shape               meaning
 ``seeds``        (E,) int64          episode seeds
 ===============  ==================  ===============================================
 
+GNNs with ``area_offsets=True`` also take p - g, which is not stored: `with_area_offsets` derives it
+from the positions.
+
 Episode e of the dataset uses seed ``first_seed + e``; shard k holds episodes
 [k·shard_size, (k+1)·shard_size). Files are written to a temporary name and renamed, so a shard
 either exists whole or not at all; the manifest is rewritten (atomically) after every shard. An
@@ -41,7 +44,8 @@ from tqdm.auto import tqdm
 
 import coverage_env
 from coverage_env.config import CoverageConfig
-from coverage_env.sim import CoverageSim
+from coverage_env.domain import Domain
+from coverage_env.sim import CoverageSim, area_offsets
 
 MANIFEST = "manifest.json"
 ARRAYS = ("features", "adjacency", "positions", "actions", "seeds")
@@ -293,6 +297,14 @@ def load(folders: Path | str | Iterable[Path | str]) -> dict[str, np.ndarray]:
     if not parts["seeds"]:
         raise DatasetError(f"no finished shards in {list(map(str, folders))}")
     return {name: np.concatenate(arrays) for name, arrays in parts.items()}
+
+
+def with_area_offsets(data: dict[str, np.ndarray], config: CoverageConfig) -> dict[str, np.ndarray]:
+    """`data` and ``"area_offsets"`` (E, T, N, 2) f32: p - g at every stored state (see
+    `coverage_env.sim.area_offsets`), for training GNNs with ``area_offsets=True``; `config` is the
+    env config the data was generated with."""
+    offsets = area_offsets(data["positions"], Domain.from_config(config), config.sensing_radius)
+    return {**data, "area_offsets": offsets}
 
 
 def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: CoverageConfig, note: dict) -> dict:

@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig
 from coverage_env.sim import CoverageSim
-from imitation.dataset import rollout, save_aggregate
+from imitation.dataset import rollout, save_aggregate, with_area_offsets
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
 
 
@@ -82,10 +82,22 @@ class TrainResult:
         }
 
 
-def tensors(data: dict[str, np.ndarray], edge_scale: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
-    """Flatten episodes x steps into samples: features, shift operators, labels, episode ids."""
+def tensors(
+    data: dict[str, np.ndarray], edge_scale: float, area_offsets: bool = False
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
+    """Flatten episodes x steps into samples: features, shift operators, labels, episode ids.
+
+    With `area_offsets` the features are [p - c, m, p - g], and `data` must hold
+    ``"area_offsets"`` (`imitation.dataset.with_area_offsets`).
+    """
     e, t, n = data["features"].shape[:3]
-    features = torch.from_numpy(data["features"].reshape(e * t, n, 3).astype(np.float32))
+    features = data["features"]
+    if area_offsets:
+        if "area_offsets" not in data:
+            raise ValueError("this GNN takes area offsets, but the data has none: add them with "
+                             "imitation.dataset.with_area_offsets(data, env_config)")
+        features = np.concatenate([features, data["area_offsets"]], axis=-1)
+    features = torch.from_numpy(features.reshape(e * t, n, features.shape[-1]).astype(np.float32))
     adjacency = data["adjacency"].reshape(e * t, n, n)
     positions = data["positions"].reshape(e * t, n, 2)
     shift = torch.empty(e * t, n, n)
@@ -113,7 +125,7 @@ def train_bc(
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     model = model if model is not None else CoverageGNN(architecture or GNNConfig())
-    features, shift, labels, episodes = tensors(data, model.config.edge_scale)
+    features, shift, labels, episodes = tensors(data, model.config.edge_scale, model.config.area_offsets)
     n_episodes = int(episodes.max()) + 1
     order = np.random.default_rng(config.seed).permutation(n_episodes)
     n_val = int(round(config.val_fraction * n_episodes)) if n_episodes > 1 else 0
@@ -220,6 +232,8 @@ def dagger(
     """
     from policies import ExpertPolicy
 
+    if model.config.area_offsets and "area_offsets" not in base_data:
+        base_data = with_area_offsets(base_data, env_config)
     aggregate = {name: [array] for name, array in base_data.items()}
     record = []
     result = TrainResult(model, math.nan, -1)
@@ -239,6 +253,8 @@ def dagger(
         visited = rollout(env_config, seeds, labeler, driver=driver)
         save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config,
                        {"dagger_round": round_index, "expert_share": share, **(expert or {})})
+        if model.config.area_offsets:
+            visited = with_area_offsets(visited, env_config)
         for name, array in visited.items():
             aggregate[name].append(array)
         merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}

@@ -8,7 +8,12 @@ Architecture (`CoverageGNN`, every hyperparameter in `GNNConfig`)::
     u_i = MLP(z_{L,i}) : width -> mlp_hidden -> 2    per-node decoder (σ between the two layers)
 
 with the graph shift operator S_ij = C ||p_i - p_j|| on Voronoi (Delaunay) edges and 0 elsewhere
-(`shift_operator`). H_{1,k} is 3 x width, H_{l,k} (l > 1) is width x width. S^k z is computed by
+(`shift_operator`). H_{1,k} is 3 x width, H_{l,k} (l > 1) is width x width.
+
+Beyond the paper, ``GNNConfig(area_offsets=True)`` appends p_i - g_i to the input, x (B, N, 5) =
+[p - c, m, p - g], g_i the centroid by area of V_i ∩ A_i(r) (`coverage_env.sim.area_offsets`): the
+direction from a robot into the free part of its sensed cell, which [p - c, m] lacks wherever the
+robot senses no density (there c = p and m = 0). S^k z is computed by
 k repeated products S (S (... z)); S^k itself is never formed. An order-K filter mixes in the
 K-hop neighbourhood, so a node's output depends on its K·L-hop neighbourhood only; K = 0 is a
 per-robot network (no communication). `communication=False` (constructor, `forward(...,
@@ -92,7 +97,7 @@ RESERVED_METADATA = frozenset({"format", "architecture", "coverage_env_version",
 #: Pointwise nonlinearities σ selectable by name.
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
 
-N_FEATURES = 3  # [p - c (2), m (1)]
+N_FEATURES = 3  # the paper's input [p - c (2), m (1)]
 N_ACTIONS = 2
 
 
@@ -117,7 +122,7 @@ class GNNConfig:
     """Number L of graph-convolution layers."""
 
     width: int = 64
-    """Latent size λ: H_{1,k} is 3 x λ, H_{l,k} is λ x λ for l > 1."""
+    """Latent size λ: H_{1,k} is `n_features` x λ, H_{l,k} is λ x λ for l > 1."""
 
     mlp_hidden: int = 32
     """Hidden size of the per-node two-layer decoder MLP λ -> mlp_hidden -> 2."""
@@ -141,6 +146,16 @@ class GNNConfig:
     """Fixed factor applied to the mass feature m before the first layer. Default N = 10 for the
     paper config: the masses sum to at most ∫φ = 1, so m·N is about 1 for an even share."""
 
+    area_offsets: bool = False
+    """Beyond the paper: also feed each robot p - g (see the module doc), scaled by `offset_scale`.
+    A robot that senses nothing then still knows which way its free space lies, which is what it
+    needs to explore. False is the paper's input [p - c, m]."""
+
+    @property
+    def n_features(self) -> int:
+        """Node input size: 3 ([p - c, m]), or 5 with `area_offsets`."""
+        return N_FEATURES + 2 * self.area_offsets
+
     def __post_init__(self) -> None:
         for name in ("k_hops", "layers", "width", "mlp_hidden"):
             value = getattr(self, name)
@@ -152,6 +167,9 @@ class GNNConfig:
         for name in ("layers", "width", "mlp_hidden"):
             if getattr(self, name) < 1:
                 raise ValueError(f"GNNConfig.{name}={getattr(self, name)}: must be >= 1")
+        if not isinstance(self.area_offsets, (bool, np.bool_)):
+            raise ValueError(f"GNNConfig.area_offsets={self.area_offsets!r}: must be True or False")
+        object.__setattr__(self, "area_offsets", bool(self.area_offsets))
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
         for name in ("edge_scale", "offset_scale", "mass_scale"):
@@ -286,8 +304,8 @@ class CoverageGNN(nn.Module):
         communication: False removes every edge (S = 0) in every forward pass: the communication
             ablation. `forward(..., communication=...)` overrides it for one call.
 
-    `forward(x, shift)`: x (B, N, 3) raw features [p - c, m] (the scaling of `config` is applied
-    inside), shift (B, N, N) from `shift_operator` with C = ``config.edge_scale``; unbatched (N, 3)
+    `forward(x, shift)`: x (B, N, ``config.n_features``) raw features [p - c, m] (and p - g with
+    ``config.area_offsets``; the scaling of `config` is applied inside), shift (B, N, N) from `shift_operator` with C = ``config.edge_scale``; unbatched (N, 3)
     and (N, N) inputs give (N, 2). Returns the actions (B, N, 2), unclipped (the env clips them to
     ``max_speed``).
     """
@@ -299,21 +317,22 @@ class CoverageGNN(nn.Module):
             raise ValueError(f"config must be a GNNConfig, got {type(self.config).__name__}")
         self.communication = bool(communication)
         cfg = self.config
-        sizes = [N_FEATURES] + [cfg.width] * cfg.layers
+        sizes = [cfg.n_features] + [cfg.width] * cfg.layers
         self.filters = nn.ModuleList(GraphFilter(a, b, cfg.k_hops) for a, b in zip(sizes[:-1], sizes[1:]))
         self.sigma = ACTIVATIONS[cfg.activation]()
         self.decoder = nn.Sequential(
             nn.Linear(cfg.width, cfg.mlp_hidden), ACTIVATIONS[cfg.activation](), nn.Linear(cfg.mlp_hidden, N_ACTIONS)
         )
-        scale = torch.tensor([cfg.offset_scale, cfg.offset_scale, cfg.mass_scale])
+        scale = torch.tensor([cfg.offset_scale, cfg.offset_scale, cfg.mass_scale] + [cfg.offset_scale] * 2 * cfg.area_offsets)
         self.register_buffer("feature_scale", scale, persistent=False)
 
     def forward(self, x: torch.Tensor, shift: torch.Tensor, communication: bool | None = None) -> torch.Tensor:
         unbatched = x.dim() == 2
         if unbatched:
             x, shift = x.unsqueeze(0), shift.unsqueeze(0)
-        if x.dim() != 3 or x.shape[-1] != N_FEATURES:
-            raise ValueError(f"x must be (B, N, {N_FEATURES}), got {tuple(x.shape)}")
+        n_features = self.config.n_features
+        if x.dim() != 3 or x.shape[-1] != n_features:
+            raise ValueError(f"x must be (B, N, {n_features}), got {tuple(x.shape)}")
         if shift.shape != (*x.shape[:2], x.shape[1]):
             raise ValueError(f"shift must be (B, N, N) = {(*x.shape[:2], x.shape[1])}, got {tuple(shift.shape)}")
         communicate = self.communication if communication is None else bool(communication)
@@ -343,10 +362,13 @@ class GNNPolicy:
       own observation, row i of S from its own ``infos[agent]["neighbours"]`` and
       ``["displacements"]`` (`shift_operator_from_neighbours`), so only local information is used.
       Returns ``{agent: np.ndarray (2,) float32}`` for every agent in `observations`.
-    * `act_batch(features, adjacency, positions)`: (B, N, 3), (B, N, N), (B, N, 2) -> (B, N, 2)
-      float32, for running over a `CoverageSim`; `act_batch(sim)` (the protocol's form) reads
-      ``sim.features()``, ``sim.moments.adjacency`` and ``sim.positions``. `reset_batch(sim)` stores
-      ``sim.config.max_speed``.
+    * `act_batch(features, adjacency, positions)`: (B, N, F), (B, N, N), (B, N, 2) -> (B, N, 2)
+      float32, F = ``model.config.n_features``, for running over a `CoverageSim`; `act_batch(sim)`
+      (the protocol's form) reads ``sim.features()``, ``sim.moments.adjacency`` and
+      ``sim.positions``. `reset_batch(sim)` stores ``sim.config.max_speed``.
+    * A model with ``config.area_offsets`` also reads each robot's p - g: from
+      ``env.area_offsets()`` in `act` (the env given to `reset`), from ``sim.area_offsets()`` in
+      `act_batch(sim)`.
 
     Actions are the network outputs times `action_gain` (default 1), scaled down to norm
     ``max_speed`` (as `LloydPolicy` does; the env would do the same), once `reset`/`reset_batch` has
@@ -371,6 +393,7 @@ class GNNPolicy:
         self.agents: list[str] | None = None
         self.max_speed = math.inf
         self.metadata: dict[str, Any] | None = None
+        self._env: Any = None
 
     # -- construction
     @classmethod
@@ -410,9 +433,11 @@ class GNNPolicy:
         self.communication = bool(enabled)
 
     def reset(self, env: Any) -> None:
-        """Remember `env`'s agent order and the robots' speed limit; nothing privileged is read."""
+        """Remember `env`'s agent order and the robots' speed limit; nothing privileged is read.
+        A model with area offsets also keeps `env`, to ask it for them at every step."""
         self.agents = list(env.possible_agents)
         self.max_speed = _max_speed_of(env)
+        self._env = env if self.model.config.area_offsets else None
 
     def reset_batch(self, sim: Any) -> None:
         """Remember the speed limit of the robots of `sim` (a `CoverageSim`)."""
@@ -428,12 +453,16 @@ class GNNPolicy:
         if missing:
             raise ValueError(f"agents {missing} are not among those seen at reset(): {order}")
         n = len(order)
-        features = np.zeros((n, N_FEATURES), dtype=np.float32)
+        features = np.zeros((n, self.model.config.n_features), dtype=np.float32)
+        if self.model.config.area_offsets:
+            if self._env is None:
+                raise ValueError("this GNN takes area offsets: call reset(env) with the env before act()")
+            features[:, N_FEATURES:] = self._env.area_offsets()  # rows in possible_agents order
         neighbours: list[list[int]] = [[] for _ in range(n)]
         displacements: list[np.ndarray] = [np.zeros((0, 2)) for _ in range(n)]
         for agent in agents:
             i = index[agent]
-            features[i] = np.asarray(features_of(observations[agent]), dtype=np.float32).reshape(N_FEATURES)
+            features[i, :N_FEATURES] = np.asarray(features_of(observations[agent]), dtype=np.float32).reshape(N_FEATURES)
             info = infos[agent]
             names = list(info["neighbours"])
             disp = np.asarray(info["displacements"], dtype=np.float64).reshape(-1, 2)
@@ -450,6 +479,8 @@ class GNNPolicy:
         if adjacency is None and positions is None and hasattr(features, "moments"):
             sim = features
             features, adjacency, positions = sim.features(), sim.moments.adjacency, sim.positions
+            if self.model.config.area_offsets:
+                features = np.concatenate([features, sim.area_offsets()], axis=-1)
         if adjacency is None or positions is None:
             raise ValueError("act_batch needs (features, adjacency, positions), or a CoverageSim alone")
         features = torch.as_tensor(features)

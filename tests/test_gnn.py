@@ -339,3 +339,56 @@ def test_pretrained(tmp_path, monkeypatch):
     assert GNNPolicy.pretrained("paper-k0", action_gain=2.0).action_gain == 2.0
     with pytest.raises(ValueError, match="'paper-k1', 'paper-k2'"):
         GNNPolicy.pretrained("nope")
+
+
+# --------------------------------------------------------------------- area offsets (beyond the paper)
+def test_area_offsets_config_and_old_architectures():
+    assert GNNConfig().n_features == 3 and GNNConfig(area_offsets=True).n_features == 5
+    with pytest.raises(ValueError, match="area_offsets"):
+        GNNConfig(area_offsets=1)
+    stored = GNNConfig().to_dict()
+    del stored["area_offsets"]  # what checkpoints written before the option hold
+    assert GNNConfig.from_dict(stored) == GNNConfig()
+    model = make_model(area_offsets=True)
+    assert model.filters[0].weight.shape == (3, 5, 64)
+    with pytest.raises(ValueError, match=r"\(B, N, 5\)"):
+        model(torch.zeros(1, 4, 3, dtype=torch.float64), torch.zeros(1, 4, 4, dtype=torch.float64))
+
+
+def test_area_offset_model_is_equivariant_and_local():
+    rng = np.random.default_rng(8)
+    model = make_model(area_offsets=True, width=16)
+    n = 12
+    adjacency, positions = path_graph(n, rng)
+    shift = shift_operator(adjacency, positions, 0.5, dtype=torch.float64)
+    x = torch.as_tensor(np.concatenate([features(n, rng), rng.normal(0, 1, (n, 2))], axis=1))
+    out = model(x, shift)
+    perm = torch.as_tensor(rng.permutation(n))
+    torch.testing.assert_close(model(x[perm], shift[perm][:, perm]), out[perm], rtol=1e-10, atol=1e-12)
+    for other, changes in ((0, True), (4, True), (5, False)):  # K·L = 4 hops reach node 4, not 5
+        x2 = x.clone()
+        x2[other, 3:] += torch.tensor([0.6, -0.5], dtype=torch.float64)
+        assert (not torch.equal(model(x2, shift)[0], out[0])) == changes, other
+
+
+def test_act_matches_act_batch_for_an_area_offset_model(tmp_path):
+    torch.manual_seed(1)
+    policy = GNNPolicy(CoverageGNN(GNNConfig(area_offsets=True)))
+    env = coverage_env.parallel_env(max_cycles=4)
+    observations, infos = env.reset(seed=9)
+    with pytest.raises(ValueError, match="reset"):
+        policy.act(observations, infos)
+    policy.reset(env)
+    while env.agents:
+        actions = policy.act(observations, infos)
+        sim = env.sim
+        inputs = np.concatenate([sim.features(), sim.area_offsets()], axis=-1)
+        batched = policy.act_batch(inputs, sim.moments.adjacency, sim.positions)
+        np.testing.assert_allclose(np.stack([actions[a] for a in env.possible_agents]), batched[0], rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(policy.act_batch(sim), batched)
+        # The offsets matter: the same state without them gives other actions.
+        zeroed = np.concatenate([sim.features(), np.zeros_like(sim.area_offsets())], axis=-1)
+        assert not np.allclose(policy.act_batch(zeroed, sim.moments.adjacency, sim.positions), batched)
+        observations, _, _, _, infos = env.step(actions)
+    path = save_checkpoint(tmp_path / "area.pt", policy.model, {"env_config": env.config})
+    assert load_checkpoint(path)[0].config.area_offsets

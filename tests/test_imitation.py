@@ -15,7 +15,7 @@ import torch
 
 from benchmarks.evaluate import evaluate_env
 from coverage_env.config import CoverageConfig
-from imitation.dataset import ARRAYS, MANIFEST, DatasetError, generate, load
+from imitation.dataset import ARRAYS, MANIFEST, DatasetError, generate, load, with_area_offsets
 from imitation.train import TrainConfig, checkpoint_metadata, dagger, train_bc
 from policies.gnn import GNNConfig, GNNPolicy, load_checkpoint, save_checkpoint
 
@@ -183,3 +183,25 @@ def test_cosine_schedule_decays_the_learning_rate_to_zero_and_training_is_seeded
 def test_bad_training_settings_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         TrainConfig(**{field: value})
+
+
+def test_pipeline_with_area_offsets_in_miniature(tmp_path):
+    generate(tmp_path / "data", SMALL, 4, shard_size=2, expert=EXPERT, workers=1, progress=False)
+    data = load(tmp_path / "data")
+    architecture = GNNConfig(k_hops=2, area_offsets=True)
+    with pytest.raises(ValueError, match="with_area_offsets"):
+        train_bc(data, architecture, TrainConfig(epochs=1, batch_size=8), progress=False)
+    data = with_area_offsets(data, SMALL)
+    assert data["area_offsets"].shape == (4, 8, 10, 2)
+    result = train_bc(data, architecture, TrainConfig(epochs=2, batch_size=8, lr=1e-3), progress=False)
+    assert result.history[1]["train_loss"] < result.history[0]["train_loss"]
+    path = save_checkpoint(tmp_path / "model.pt", result.model, {"env_config": SMALL})
+    policy = GNNPolicy.from_checkpoint(path, expected_config=SMALL)
+    assert policy.model.config.area_offsets
+    assert np.all(np.isfinite(evaluate_env(policy, SMALL, [100]).rewards))
+    # DAgger adds the offsets to the data it aggregates (the saved rollouts keep the plain arrays).
+    _, rounds = dagger(result.model, load(tmp_path / "data"), SMALL, rounds=1, episodes_per_round=2, first_seed=60,
+                       out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8), expert=EXPERT,
+                       progress=False)
+    assert rounds[0]["episodes"] == 6
+    assert set(load(tmp_path / "rollouts" / "round-00")) == set(ARRAYS)
