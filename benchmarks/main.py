@@ -1,8 +1,8 @@
 """`python -m benchmarks main`: the README's main job.
 
 Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning,
-``"paper-k2-dagger"``, and ``"paper-k2-area"``, which also takes the area offsets p - g beyond the
-paper's input; each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on
+``"paper-k2-dagger"``, and ``"paper-k2-area"`` and ``"paper-k2-area-dagger"``, which also take the
+area offsets p - g beyond the paper's input; each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on
 the paper config from identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
 fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians), each
 with a 95 % confidence interval from a paired bootstrap over the episodes; writes the results
@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def controllers() -> dict:
-    """Lloyd, the shipped K = 2 GNNs (behaviour cloning, after DAgger, with area offsets) and the expert."""
+    """Lloyd, the shipped K = 2 GNNs (behaviour cloning and DAgger, each without and with area
+    offsets) and the expert."""
     from policies.gnn import GNNPolicy
 
     return {
@@ -40,6 +41,7 @@ def controllers() -> dict:
         "GNN (K=2)": GNNPolicy.pretrained("paper-k2"),
         "GNN (K=2, DAgger)": GNNPolicy.pretrained("paper-k2-dagger"),
         "GNN (K=2, area offsets)": GNNPolicy.pretrained("paper-k2-area"),
+        "GNN (K=2, area offsets, DAgger)": GNNPolicy.pretrained("paper-k2-area-dagger"),
         "Expert": ExpertPolicy(),
     }
 

@@ -50,6 +50,8 @@ class CoverageEnv(ParallelEnv):
     `infos[agent]` holds "neighbours" (agent names), "displacements" ((deg, 2) p_j - p_i), "mass"
     and "centroid". `graph()` returns the whole Voronoi-neighbour (Delaunay) graph with edge weights
     C·||p_i - p_j||; `state()` the global state (all positions and features) in `state_space`.
+    `area_offsets()` returns every robot's p_i - g_i, g_i the centroid by area of V_i ∩ disk(p_i, r),
+    on demand: the extra input of GNNs built with ``area_offsets=True`` (beyond the paper).
 
     ## Rewards
     Every agent receives the same team reward: J(p_t) after each step (`reward_mode="coverage"`),

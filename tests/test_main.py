@@ -15,7 +15,7 @@ from policies.gnn import GNNPolicy, available_checkpoints
 
 
 def test_shipped_checkpoints_are_for_the_paper_config():
-    names = ("paper-k0", "paper-k1", "paper-k2", "paper-k2-dagger", "paper-k2-area")
+    names = ("paper-k0", "paper-k1", "paper-k2", "paper-k2-dagger", "paper-k2-area", "paper-k2-area-dagger")
     assert set(names) <= set(available_checkpoints())
     for name in names:
         policy = GNNPolicy.pretrained(name, expected_config=CoverageConfig())
@@ -28,7 +28,8 @@ def test_main_job_writes_table_comparison_and_pictures(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "GNN (K=2)" in printed and "beats Lloyd" in printed
     comparison = json.loads((tmp_path / "comparison.json").read_text())
-    assert set(comparison) == {"GNN (K=2)", "GNN (K=2, DAgger)", "GNN (K=2, area offsets)"}
+    assert set(comparison) == {"GNN (K=2)", "GNN (K=2, DAgger)", "GNN (K=2, area offsets)",
+                               "GNN (K=2, area offsets, DAgger)"}
     for row in comparison.values():
         for figure in ("beats_lloyd", "gap_closed_mean", "gap_closed_median"):
             low, high = row[f"{figure}_ci95"]
