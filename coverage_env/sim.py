@@ -16,8 +16,9 @@ attribute            shape               meaning
 ===================  ==================  ==================================================
 
 `area_offsets()` gives, on demand, each robot's p - g: g is the centroid of V_i ∩ A_i(r) by area
-(the uniform density on the domain), so p - g points from the robot into the part of its sensed
-cell that is empty of other robots' cells. It is an optional GNN input beyond the paper (see
+(the uniform density on the domain). It lies towards where the robot's sensed cell is largest,
+away from its neighbours and the walls, so -(p - g) points to its free space, as -(p - c) points
+to the density it senses. It is an optional GNN input beyond the paper (see
 `policies.gnn.GNNConfig.area_offsets`); `area_offsets(positions, domain, r)` computes it for any
 stack of configurations.
 

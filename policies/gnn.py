@@ -8,17 +8,17 @@ Architecture (`CoverageGNN`, every hyperparameter in `GNNConfig`)::
     u_i = MLP(z_{L,i}) : width -> mlp_hidden -> 2    per-node decoder (σ between the two layers)
 
 with the graph shift operator S_ij = C ||p_i - p_j|| on Voronoi (Delaunay) edges and 0 elsewhere
-(`shift_operator`). H_{1,k} is 3 x width, H_{l,k} (l > 1) is width x width.
-
-Beyond the paper, ``GNNConfig(area_offsets=True)`` appends p_i - g_i to the input, x (B, N, 5) =
-[p - c, m, p - g], g_i the centroid by area of V_i ∩ A_i(r) (`coverage_env.sim.area_offsets`): the
-direction from a robot into the free part of its sensed cell, which [p - c, m] lacks wherever the
-robot senses no density (there c = p and m = 0). S^k z is computed by
+(`shift_operator`). H_{1,k} is 3 x width, H_{l,k} (l > 1) is width x width. S^k z is computed by
 k repeated products S (S (... z)); S^k itself is never formed. An order-K filter mixes in the
 K-hop neighbourhood, so a node's output depends on its K·L-hop neighbourhood only; K = 0 is a
 per-robot network (no communication). `communication=False` (constructor, `forward(...,
 communication=False)` or `GNNPolicy.set_communication(False)`) sets S = 0: the paper's
 communication ablation, which a K > 0 model can be evaluated under.
+
+Beyond the paper, ``GNNConfig(area_offsets=True)`` appends p_i - g_i to the input, x (B, N, 5) =
+[p - c, m, p - g], g_i the centroid by area of V_i ∩ A_i(r) (`coverage_env.sim.area_offsets`):
+g - p points to the robot's free space (away from its neighbours and the walls), which [p - c, m]
+cannot tell wherever the robot senses no density (there c = p and m = 0).
 
 Public API
 ==========
@@ -304,9 +304,9 @@ class CoverageGNN(nn.Module):
         communication: False removes every edge (S = 0) in every forward pass: the communication
             ablation. `forward(..., communication=...)` overrides it for one call.
 
-    `forward(x, shift)`: x (B, N, ``config.n_features``) raw features [p - c, m] (and p - g with
-    ``config.area_offsets``; the scaling of `config` is applied inside), shift (B, N, N) from `shift_operator` with C = ``config.edge_scale``; unbatched (N, 3)
-    and (N, N) inputs give (N, 2). Returns the actions (B, N, 2), unclipped (the env clips them to
+    `forward(x, shift)`: x (B, N, F) raw features [p - c, m], F = ``config.n_features`` (and p - g
+    with ``config.area_offsets``; the scaling of `config` is applied inside), shift (B, N, N) from
+    `shift_operator` with C = ``config.edge_scale``; unbatched (N, F) and (N, N) inputs give (N, 2). Returns the actions (B, N, 2), unclipped (the env clips them to
     ``max_speed``).
     """
 

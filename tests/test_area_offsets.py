@@ -26,7 +26,7 @@ def test_area_offsets_match_the_pixel_brute_force_on_the_uniform_density(seed, r
     np.testing.assert_allclose(area_offsets(positions, domain, radius), positions - centroid, atol=0.05)
 
 
-def test_a_lone_robot_far_from_the_walls_has_no_offset_and_one_at_a_wall_points_away_from_it():
+def test_a_lone_robot_far_from_the_walls_has_no_offset_and_one_at_a_wall_points_towards_it():
     domain = Domain.rectangle(8.0, 40.0, 0.05)
     offsets = area_offsets(np.array([[[4.0, 20.0]], [[0.5, 20.0]]]), domain, 2.0)
     np.testing.assert_allclose(offsets[0, 0], 0.0, atol=1e-9)
