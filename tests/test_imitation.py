@@ -204,4 +204,7 @@ def test_pipeline_with_area_offsets_in_miniature(tmp_path):
                        out=tmp_path / "rollouts", train_config=TrainConfig(epochs=1, batch_size=8), expert=EXPERT,
                        progress=False)
     assert rounds[0]["episodes"] == 6
-    assert set(load(tmp_path / "rollouts" / "round-00")) == set(ARRAYS)
+    folder = tmp_path / "rollouts" / "round-00"
+    (shard,) = json.loads((folder / MANIFEST).read_text())["shards"].values()
+    with np.load(folder / shard["file"]) as saved:
+        assert set(saved.files) == set(ARRAYS)
