@@ -1,7 +1,8 @@
 """The evaluation loop every experiment uses.
 
 `evaluate(policy, config, seeds)` runs one episode per seed over a batched `CoverageSim` and
-records J and the fraction of peaks covered at every step (t = 0 .. T). An environment reset with
+records J and the fraction of peaks covered at every step (t = 0 .. T). `trajectories(policy, config,
+seeds)` keeps the robots' positions at every step instead. An environment reset with
 seed s has the same density and start for every policy, so controllers are compared on identical
 initial conditions. `evaluate_env` does the same through the plain PettingZoo loop.
 """
@@ -101,3 +102,16 @@ def evaluate_env(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> E
             t += 1
             rewards[e, t], peaks[e, t] = env.coverage_reward, env.peaks_covered()
     return Evaluation(seeds, rewards, peaks)
+
+
+def trajectories(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray, CoverageSim]:
+    """Positions (E, T + 1, N, 2) and J (E, T + 1) of one episode per seed, and the final sim."""
+    sim = CoverageSim(config, n_envs=len(seeds))
+    sim.reset(seeds=list(seeds))
+    policy.reset_batch(sim)
+    positions, rewards = [sim.positions.copy()], [sim.reward.copy()]
+    for _ in range(config.max_cycles):
+        sim.step(policy.act_batch(sim))
+        positions.append(sim.positions.copy())
+        rewards.append(sim.reward.copy())
+    return np.stack(positions, axis=1), np.stack(rewards, axis=1), sim

@@ -90,11 +90,10 @@ from tqdm.auto import tqdm
 
 from benchmarks import figures
 from benchmarks.baselines import write_results
-from benchmarks.evaluate import Evaluation, evaluate
+from benchmarks.evaluate import Evaluation, evaluate, trajectories
 from benchmarks.models import ModelCache, ModelSpec, ResolvedModel, TrainingSizes
 from coverage_env.config import CoverageConfig
 from coverage_env.domain import l_shaped_room
-from coverage_env.sim import CoverageSim
 from policies import ExpertPolicy, LloydPolicy
 
 EXPERIMENTS = ("exp1", "exp2", "exp3", "exp4", "qualitative")
@@ -166,10 +165,12 @@ class Context:
 
     def evaluate(self, folder: Path, name: str, policy: Any, identity: str, config: CoverageConfig,
                  seeds: list[int] | None = None) -> Evaluation:
-        """`benchmarks.evaluate.evaluate`, cached as ``folder/evaluations/{name}.json``."""
+        """`benchmarks.evaluate.evaluate`, cached as ``folder/evaluations/{name}.json``; the cache
+        key holds `identity`, the policy's action gain (if it has one), the config and the seeds."""
         seeds = self.seeds if seeds is None else seeds
         path = folder / "evaluations" / f"{_slug(name)}.json"
-        key = json.loads(json.dumps({"policy": identity, "config": config.to_json(), "seeds": seeds}))
+        key = json.loads(json.dumps({"policy": identity, "action_gain": getattr(policy, "action_gain", None),
+                                     "config": config.to_json(), "seeds": seeds}))
         if path.exists():
             try:
                 stored = json.loads(path.read_text())
@@ -310,7 +311,7 @@ def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callabl
     for i, j in tqdm(cells, desc=f"{name} cells", unit="cell", disable=not ctx.progress):
         v, w = values[i], values[j]
         result = ctx.evaluate(folder, f"GNN_train-{symbol}{label(v)}_test-{symbol}{label(w)}",
-                              models[v].policy_copy(action_gain=1.0), f"{models[v].identity}:gain-1", configs[w])
+                              models[v].policy_copy(action_gain=1.0), models[v].identity, configs[w])
         advantage = result.final_rewards - lloyd[w].final_rewards
         stats = _stats(advantage)
         for key in ("mean", "median", "stderr", "win_rate"):
@@ -365,8 +366,8 @@ def qualitative(ctx: Context) -> dict:
     seeds = list(range(ctx.first_seed, ctx.first_seed + ctx.mode.candidates))
     drawn, record = [], {}
     for name, title, config in tqdm(scenes, desc="qualitative scenes", unit="scene", disable=not ctx.progress):
-        lloyd_path, lloyd_j, sim = _rollout(LloydPolicy(), config, seeds)
-        gnn_path, gnn_j, _ = _rollout(model.policy_copy(), config, seeds)
+        lloyd_path, lloyd_j, sim = trajectories(LloydPolicy(), config, seeds)
+        gnn_path, gnn_j, _ = trajectories(model.policy_copy(), config, seeds)
         advantage = gnn_j[:, -1] - lloyd_j[:, -1]
         pick = int(np.argsort(advantage, kind="stable")[len(seeds) // 2])  # the median episode, not the best
         scene = {
@@ -393,19 +394,6 @@ def qualitative(ctx: Context) -> dict:
     }
     _write_json(folder / "experiment.json", data)
     return data
-
-
-def _rollout(policy: Any, config: CoverageConfig, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, CoverageSim]:
-    """Positions (E, T + 1, N, 2) and J (E, T + 1) of one episode per seed, and the final sim."""
-    sim = CoverageSim(config, n_envs=len(seeds))
-    sim.reset(seeds=list(seeds))
-    policy.reset_batch(sim)
-    positions, rewards = [sim.positions.copy()], [sim.reward.copy()]
-    for _ in range(config.max_cycles):
-        sim.step(policy.act_batch(sim))
-        positions.append(sim.positions.copy())
-        rewards.append(sim.reward.copy())
-    return np.stack(positions, axis=1), np.stack(rewards, axis=1), sim
 
 
 def _episode_gifs(ctx: Context, folder: Path, model: ResolvedModel, seed: int) -> list[str]:

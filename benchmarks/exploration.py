@@ -19,8 +19,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from benchmarks.evaluate import trajectories
 from coverage_env.config import CoverageConfig
-from coverage_env.sim import CoverageSim
+from coverage_env.sim import peaks_sensed
 
 _MOVING = 1e-3
 
@@ -51,44 +52,24 @@ def explore(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> Explor
     """Run `policy` (batched protocol) for one episode per seed and record its exploration."""
     if config.density is not None:
         raise ValueError("explore needs mixture peaks; this config has a user density raster")
-    sim = CoverageSim(config, n_envs=len(seeds))
-    sim.reset(seeds=list(seeds))
-    policy.reset_batch(sim)
-    start = sim.positions.copy()
-    ever_sensed = _sensed(sim)
-    path = np.zeros(sim.positions.shape[:2])
-    reversed_moves = np.zeros(sim.n_envs)
-    move_pairs = np.zeros(sim.n_envs)
-    previous = None
-    while not sim.truncated().all():
-        before = sim.positions.copy()
-        sim.step(policy.act_batch(sim))
-        move = sim.positions - before
-        length = np.linalg.norm(move, axis=-1)
-        path += length
-        if previous is not None:
-            both = (length > _MOVING) & (np.linalg.norm(previous, axis=-1) > _MOVING)
-            reversed_moves += (both & (np.einsum("bnk,bnk->bn", move, previous) < 0)).sum(-1)
-            move_pairs += both.sum(-1)
-        previous = move
-        ever_sensed |= _sensed(sim)
-    covered = _sensed(sim)
+    positions, rewards, sim = trajectories(policy, config, seeds)
+    sensed = peaks_sensed(sim.means[:, None], positions, config.sensing_radius)  # (E, T + 1, K)
+    ever_sensed, covered = sensed.any(axis=1), sensed[:, -1]
+    moves = np.diff(positions, axis=1)
+    lengths = np.linalg.norm(moves, axis=-1)
+    both = (lengths[:, 1:] > _MOVING) & (lengths[:, :-1] > _MOVING)
+    reversed_moves = (both & (np.einsum("etnk,etnk->etn", moves[:, 1:], moves[:, :-1]) < 0)).sum(axis=(1, 2))
+    move_pairs = both.sum(axis=(1, 2))
     with np.errstate(invalid="ignore", divide="ignore"):
         reversals = np.where(move_pairs > 0, reversed_moves / move_pairs, np.nan)
     return ExplorationRecord(
-        final_rewards=np.array(sim.reward, dtype=np.float64),
+        final_rewards=rewards[:, -1].astype(np.float64),
         never_sensed=(~ever_sensed).sum(-1),
         sensed_then_left=(ever_sensed & ~covered).sum(-1),
-        path_length=path.mean(-1),
-        net_displacement=np.linalg.norm(sim.positions - start, axis=-1).mean(-1),
+        path_length=lengths.sum(axis=1).mean(-1),
+        net_displacement=np.linalg.norm(positions[:, -1] - positions[:, 0], axis=-1).mean(-1),
         reversals=reversals,
     )
-
-
-def _sensed(sim: CoverageSim) -> np.ndarray:
-    """(B, K) whether each peak's mean is within sensing range of some robot."""
-    gaps = np.linalg.norm(sim.means[:, :, None, :] - sim.positions[:, None, :, :], axis=-1)
-    return gaps.min(axis=-1) <= sim.config.sensing_radius
 
 
 def cost_by_unsensed_peaks(record: ExplorationRecord) -> list[dict[str, float]]:

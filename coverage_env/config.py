@@ -81,15 +81,15 @@ class CoverageConfig:
 
         for name in ("width", "length", "resolution", "max_speed"):
             value = getattr(self, name)
-            if not _is_real(value) or not math.isfinite(value) or value <= 0:
+            if not is_real(value) or not math.isfinite(value) or value <= 0:
                 fail(name, value, "must be a finite number > 0")
-        if not _is_real(self.sensing_radius) or math.isnan(self.sensing_radius) or self.sensing_radius < 0:
+        if not is_real(self.sensing_radius) or math.isnan(self.sensing_radius) or self.sensing_radius < 0:
             fail("sensing_radius", self.sensing_radius, "must be >= 0 (math.inf allowed)")
-        if not _is_real(self.init_spread) or not math.isfinite(self.init_spread) or self.init_spread < 0:
+        if not is_real(self.init_spread) or not math.isfinite(self.init_spread) or self.init_spread < 0:
             fail("init_spread", self.init_spread, "must be a finite number >= 0")
         for name, low in (("n_robots", 1), ("max_cycles", 1), ("n_peaks", 1), ("max_neighbours", 0)):
             value = getattr(self, name)
-            if not _is_int(value) or value < low:
+            if not is_int(value) or value < low:
                 fail(name, value, f"must be an integer >= {low}")
         low, high = _pair(self.sigma_range, "sigma_range")
         if not (0 < low <= high and math.isfinite(high)):
@@ -99,7 +99,7 @@ class CoverageConfig:
         if self.obs_mode not in OBS_MODES:
             fail("obs_mode", self.obs_mode, f"must be one of {OBS_MODES}")
         if self.edge_scale is not None and (
-            not _is_real(self.edge_scale) or not math.isfinite(self.edge_scale) or not self.edge_scale > 0
+            not is_real(self.edge_scale) or not math.isfinite(self.edge_scale) or not self.edge_scale > 0
         ):
             fail("edge_scale", self.edge_scale, "must be None or a finite number > 0")
         object.__setattr__(self, "sigma_range", (float(low), float(high)))
@@ -178,11 +178,13 @@ class CoverageConfig:
         return cls.from_kwargs(**data)
 
 
-def _is_real(value: Any) -> bool:
+def is_real(value: Any) -> bool:
+    """A real number: Python or numpy, int or float, but not bool."""
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
-def _is_int(value: Any) -> bool:
+def is_int(value: Any) -> bool:
+    """An integer, Python or numpy, but not bool."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 

@@ -382,8 +382,19 @@ def _beyond(side, tie_lost):
 @numba.njit(cache=True)
 def _cell_arrays(n):
     """Per robot: first and last row, lower and upper bisectors, and how many of each there are."""
-    return (np.zeros(n, dtype=np.int64), np.full(n, -1, dtype=np.int64), np.empty((n, n, 3)),
-            np.zeros(n, dtype=np.int64), np.empty((n, n, 3)), np.zeros(n, dtype=np.int64))
+    arrays = (np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty((n, n, 3)),
+              np.empty(n, dtype=np.int64), np.empty((n, n, 3)), np.empty(n, dtype=np.int64))
+    _reset_cell_arrays(*arrays)
+    return arrays
+
+
+@numba.njit(cache=True)
+def _reset_cell_arrays(k_low, k_high, lower, n_lower, upper, n_upper):
+    """No rows and no bisectors for any robot (the state `_cell` starts from)."""
+    k_low[:] = 0
+    k_high[:] = -1
+    n_lower[:] = 0
+    n_upper[:] = 0
 
 
 @numba.njit(cache=True)
@@ -429,25 +440,22 @@ def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
     order = np.empty(n, dtype=np.int64)
     scratch = np.zeros((n, n), dtype=np.bool_)
     acc = np.empty((n, _COLUMNS))
+    out = np.empty((n, _COLUMNS))
     for iteration in range(max_iterations):
         owner = _owners(p)
-        k_low[:] = 0
-        k_high[:] = -1
-        n_lower[:] = 0
-        n_upper[:] = 0
+        _reset_cell_arrays(k_low, k_high, lower, n_lower, upper, n_upper)
         for i in range(n):
             _cell(i, p, nx, x0, y0, x1, y1, h, False, owner, distance, order, *buffers, k_low, k_high, lower,
                   n_lower, upper, n_upper, scratch)
         acc[:] = 0.0
         _integrate_rows(p, table, x0, y0, y1, h, np.inf, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc,
                         False)
+        _finish(p, h, np.inf, acc, out)
         step = 0.0
         for i in range(n):
-            if acc[i, _MASS_FULL] * h > 0.0:
-                for axis, column in ((0, _CX_FULL), (1, _CY_FULL)):
-                    centroid = acc[i, column] / acc[i, _MASS_FULL]
-                    step = max(step, abs(centroid - p[i, axis]))
-                    p[i, axis] = centroid
+            for axis, column in ((0, _CX_FULL), (1, _CY_FULL)):
+                step = max(step, abs(out[i, column] - p[i, axis]))
+                p[i, axis] = out[i, column]
         if step < tolerance:
             return iteration + 1
     return max_iterations

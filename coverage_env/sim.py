@@ -75,6 +75,7 @@ class CoverageSim:
             np.array([x1 - x0, y1 - y0, 1.0], dtype=np.float32),
         )
         self.moments: CellMoments | None = None
+        self._area_tables: np.ndarray | None = None
         self.reward = np.zeros(b)
         self.previous_reward = np.zeros(b)
 
@@ -205,7 +206,9 @@ class CoverageSim:
 
     def area_offsets(self) -> np.ndarray:
         """(B, N, 2) float32 p - g(r), g the area centroid of V_i ∩ A_i(r) (see the module doc)."""
-        return area_offsets(self.positions, self.domain, self.config.sensing_radius)
+        if self._area_tables is None:
+            self._area_tables = area_tables(self.domain)
+        return area_offsets(self.positions, self.domain, self.config.sensing_radius, self._area_tables)
 
     def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of one robot's features: |p - c| within the domain's extent, m in [0, 1]."""
@@ -220,8 +223,11 @@ class CoverageSim:
         """(B,) fraction of mixture means within `sensing_radius` of some robot (NaN for a user raster)."""
         if self.means.shape[1] == 0:
             return np.full(self.n_envs, np.nan)
-        gaps = np.linalg.norm(self.means[:, :, None, :] - self.positions[:, None, :, :], axis=-1)
-        return (gaps.min(axis=-1) <= self.config.sensing_radius).mean(axis=-1)
+        return self.peaks_sensed().mean(axis=-1)
+
+    def peaks_sensed(self) -> np.ndarray:
+        """(B, K) bool: whether each mixture mean is within `sensing_radius` of some robot."""
+        return peaks_sensed(self.means, self.positions, self.config.sensing_radius)
 
     def graph(self, env_index: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Voronoi-neighbour graph of one environment: edge index (2, E) with both directions,
@@ -241,19 +247,32 @@ class CoverageSim:
         return Oracle(density, self.domain, mixture, tables)
 
 
-def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float) -> np.ndarray:
+def peaks_sensed(means: np.ndarray, positions: np.ndarray, sensing_radius: float) -> np.ndarray:
+    """(..., K) bool: whether each of the means (..., K, 2) is within `sensing_radius` of one of the
+    robots (..., N, 2) (leading axes broadcast)."""
+    gaps = np.linalg.norm(means[..., :, None, :] - positions[..., None, :, :], axis=-1)
+    return gaps.min(axis=-1) <= sensing_radius
+
+
+def area_tables(domain: Domain) -> np.ndarray:
+    """(1, nx, ny + 1, 4) row tables of the uniform density on `domain`, for `area_offsets`."""
+    return row_tables(normalize(domain.mask.astype(np.float64), domain), domain)[None]
+
+
+def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
+                 tables: np.ndarray | None = None) -> np.ndarray:
     """(..., N, 2) float32 p - g for configurations (..., N, 2) of N robots in `domain`, where g is
-    the centroid by area of robot i's Voronoi cell ∩ its sensing disk of radius `sensing_radius`."""
+    the centroid by area of robot i's Voronoi cell ∩ its sensing disk of radius `sensing_radius`.
+    `tables`: `area_tables(domain)`, if the caller keeps them (built here otherwise)."""
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim < 2 or positions.shape[-1] != 2:
         raise ValueError(f"area_offsets: positions must be (..., N, 2), got {positions.shape}")
     flat = positions.reshape(-1, *positions.shape[-2:])
-    tables = row_tables(normalize(domain.mask.astype(np.float64), domain), domain)[None]
+    tables = area_tables(domain) if tables is None else tables
     offsets = np.empty(flat.shape, dtype=np.float32)
     for begin in range(0, len(flat), _AREA_CHUNK):
         chunk = flat[begin : begin + _AREA_CHUNK]
-        slots = np.zeros(len(chunk), dtype=np.int64)
-        moments = cell_moments(chunk, tables, domain.origin, domain.resolution, sensing_radius, slots, graph=False)
+        moments = cell_moments(chunk, tables, domain.origin, domain.resolution, sensing_radius, graph=False)
         offsets[begin : begin + len(chunk)] = chunk - moments.centroid
     return offsets.reshape(positions.shape)
 

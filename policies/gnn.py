@@ -67,6 +67,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from coverage_env.config import is_int, is_real
 from policies.base import features_of, limit_speed
 
 __all__ = [
@@ -99,11 +100,6 @@ ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
 
 N_FEATURES = 3  # the paper's input [p - c (2), m (1)]
 N_ACTIONS = 2
-
-
-def _is_number(value: Any) -> bool:
-    """A real number: Python or numpy, int or float, but not bool."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
 # --------------------------------------------------------------------------------------- config
@@ -159,7 +155,7 @@ class GNNConfig:
     def __post_init__(self) -> None:
         for name in ("k_hops", "layers", "width", "mlp_hidden"):
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
+            if not is_int(value):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be an integer")
             object.__setattr__(self, name, int(value))
         if self.k_hops < 0:
@@ -174,7 +170,7 @@ class GNNConfig:
             raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
         for name in ("edge_scale", "offset_scale", "mass_scale"):
             value = getattr(self, name)
-            if not _is_number(value):
+            if not is_real(value):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be a number")
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be finite and > 0")
@@ -385,7 +381,7 @@ class GNNPolicy:
     def __init__(self, model: CoverageGNN, communication: bool | None = True, action_gain: float = 1.0) -> None:
         if not isinstance(model, CoverageGNN):
             raise ValueError(f"model must be a CoverageGNN, got {type(model).__name__}")
-        if not (_is_number(action_gain) and math.isfinite(action_gain) and action_gain > 0):
+        if not (is_real(action_gain) and math.isfinite(action_gain) and action_gain > 0):
             raise ValueError(f"action_gain={action_gain!r}: must be a finite number > 0")
         self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
@@ -474,8 +470,9 @@ class GNNPolicy:
         return {agent: actions[index[agent]].copy() for agent in agents}
 
     def act_batch(self, features: Any, adjacency: Any = None, positions: Any = None) -> np.ndarray:
-        """Batched actions: features (B, N, 3), adjacency (B, N, N), positions (B, N, 2) -> (B, N, 2)
-        float32 (unbatched (N, ...) inputs give (N, 2)); or `act_batch(sim)` for a `CoverageSim`."""
+        """Batched actions: features (B, N, F), F = ``model.config.n_features``, adjacency (B, N, N),
+        positions (B, N, 2) -> (B, N, 2) float32 (unbatched (N, ...) inputs give (N, 2)); or
+        `act_batch(sim)` for a `CoverageSim`."""
         if adjacency is None and positions is None and hasattr(features, "moments"):
             sim = features
             features, adjacency, positions = sim.features(), sim.moments.adjacency, sim.positions
