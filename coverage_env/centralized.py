@@ -40,16 +40,18 @@ def _joint_spaces(sim: CoverageSim) -> tuple[spaces.Box, spaces.Box]:
     return observation, action
 
 
-def _joint_actions(actions: Any, batch: int, n_robots: int) -> np.ndarray:
-    array = np.asarray(actions, dtype=np.float64)
+def _joint_actions(actions: Any, sim: CoverageSim) -> np.ndarray:
+    """(B, N, 2) actions of every environment of `sim` from the flat joint actions (B, 2N)."""
+    batch, n_robots = sim.n_envs, sim.config.n_robots
+    try:
+        array = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be numbers, got {type(actions).__name__}") from None
     if array.size != batch * n_robots * 2:
-        raise ValueError(f"action must hold {2 * n_robots} numbers per environment, got shape {array.shape}")
-    array = array.reshape(batch, n_robots, 2)
-    bad = ~np.isfinite(array).all(axis=-1)
-    if bad.any():
-        env, robot = np.argwhere(bad)[0]
-        raise ValueError(f"action of robot_{robot} (environment {env}) is not finite: {array[env, robot].tolist()}")
-    return array
+        raise ValueError(
+            f"action must hold {2 * n_robots} numbers per environment ({batch} environment(s)), got shape {array.shape}"
+        )
+    return sim.validate_actions(array.reshape(batch, n_robots, 2))
 
 
 class CoverageGymEnv(gymnasium.Env):
@@ -89,7 +91,7 @@ class CoverageGymEnv(gymnasium.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         if not self._env.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        joint = _joint_actions(action, 1, self.config.n_robots)[0]
+        joint = _joint_actions(action, self.sim)[0]
         self._env.step(dict(zip(self._env.agents, joint)))
         return self._observation(), float(self.sim.rewards()[0]), False, bool(self.sim.truncated()[0]), self._info()
 
@@ -145,7 +147,7 @@ class CoverageVectorEnv(VectorEnv):
         return self._observations(), self._info()
 
     def step(self, actions: Any):
-        joint = _joint_actions(actions, self.num_envs, self.config.n_robots)
+        joint = _joint_actions(actions, self.sim)
         joint[self._needs_reset] = 0.0
         rewards = self.sim.step(joint)
         truncated = self.sim.truncated()

@@ -102,19 +102,23 @@ class CoverageConfig:
             not is_real(self.edge_scale) or not math.isfinite(self.edge_scale) or not self.edge_scale > 0
         ):
             fail("edge_scale", self.edge_scale, "must be None or a finite number > 0")
+        if self.obs_mode == "dict" and self.max_neighbours < 1:
+            fail("max_neighbours", self.max_neighbours, 'must be >= 1 with obs_mode="dict"')
         object.__setattr__(self, "sigma_range", (float(low), float(high)))
-        if self.domain is not None or self.density is not None:
-            self._check_domain_and_density(fail)
+        self._check_domain_and_density(fail)
 
     def _check_domain_and_density(self, fail: Any) -> None:
-        """Rasterize the domain (and normalize the density) once, so that an empty or malformed
-        polygon or raster fails here, naming the field, rather than later inside the simulator."""
+        """Rasterize the domain (and normalize the density) once, so that an empty, malformed,
+        self-intersecting or oversized domain, a resolution that does not divide the rectangle,
+        or a bad raster fails here, naming the field, rather than later inside the simulator."""
         from coverage_env.density import normalize
         from coverage_env.domain import Domain
 
         try:
             domain = Domain.from_config(self)
         except (TypeError, ValueError) as error:
+            if self.domain is None:
+                fail("resolution", self.resolution, f"{error} (width={self.width}, length={self.length})")
             fail("domain", self.domain, str(error))
         if self.density is not None:
             try:

@@ -17,6 +17,8 @@ import numpy as np
 
 from coverage_env.domain import Domain
 
+_SAFE_TOTAL = 1e-290  # below this a raster's total loses precision (subnormal values)
+
 
 @dataclass(frozen=True)
 class GaussianMixture:
@@ -49,14 +51,21 @@ class GaussianMixture:
 
 
 def normalize(raster: Any, domain: Domain) -> np.ndarray:
-    """Mask `raster` by the domain and scale it so that Σ φ h² = 1."""
+    """Mask `raster` by the domain and scale it so that Σ φ h² = 1.
+
+    A raster whose total overflows or underflows float64 (values near 1e308 or 1e-308) is first
+    divided by its largest value; only the raster's shape matters to φ."""
     raster = np.asarray(raster, dtype=np.float64)
     if raster.shape != domain.shape:
         raise ValueError(f"density raster has shape {raster.shape}, the domain's raster is {domain.shape}")
     if not np.all(np.isfinite(raster)) or np.any(raster < 0):
         raise ValueError("density raster must be finite and non-negative")
     masked = np.where(domain.mask, raster, 0.0)
-    total = masked.sum() * domain.resolution**2
+    with np.errstate(over="ignore"):
+        total = masked.sum() * domain.resolution**2
+    if not np.isfinite(total) or 0 < total < _SAFE_TOTAL:
+        masked = masked / masked.max()
+        total = masked.sum() * domain.resolution**2
     if not total > 0:
         raise ValueError("density raster has zero mass inside the domain")
     return masked / total

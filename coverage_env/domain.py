@@ -39,14 +39,18 @@ class Domain:
 
     @classmethod
     def rectangle(cls, width: float, length: float, resolution: float) -> "Domain":
-        """The rectangle [0, width] x [0, length]."""
-        nx, ny = _cells(width, resolution, "width"), _cells(length, resolution, "length")
+        """The rectangle [0, width] x [0, length]; `resolution` must divide both extents."""
+        nx, ny = _cells(width, resolution, "width", exact=True), _cells(length, resolution, "length", exact=True)
+        _check_raster_size(nx, ny)
         outline = np.array([[0.0, 0.0], [width, 0.0], [width, length], [0.0, length]])
         return cls((0.0, 0.0), float(resolution), np.ones((nx, ny), dtype=bool), outline)
 
     @classmethod
     def polygon(cls, vertices: Any, resolution: float) -> "Domain":
-        """A simple polygon (convex or not) given by its (V, 2) vertices in order."""
+        """A simple polygon (convex or not) given by its (V, 2) vertices in order; repeated
+        consecutive vertices (a closing copy of the first one, say) are dropped. The raster covers
+        the polygon's bounding box, rounded up to whole pixels; a pixel is inside where its
+        centre is."""
         from matplotlib.path import Path
 
         vertices = np.asarray(vertices, dtype=float)
@@ -54,31 +58,29 @@ class Domain:
             raise ValueError(f"domain polygon must be a (V >= 3, 2) array, got shape {vertices.shape}")
         if not np.all(np.isfinite(vertices)):
             raise ValueError("domain polygon has non-finite vertices")
+        vertices = vertices[np.any(vertices != np.roll(vertices, 1, axis=0), axis=1)]
+        if len(vertices) < 3:
+            raise ValueError("domain polygon has fewer than 3 distinct vertices")
         low, high = vertices.min(axis=0), vertices.max(axis=0)
-        x, y = vertices[:, 0] - low[0], vertices[:, 1] - low[1]
-        area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-        if not area > 1e-12 * float(np.max(high - low)) ** 2:
-            # Collinear vertices: matplotlib would still "contain" the pixel centres on the line.
+        relative = vertices - low
+        farthest = relative[np.argmax(np.abs(relative - relative[0]).sum(axis=1))]
+        spans = np.cross(relative - relative[0], farthest - relative[0])
+        if not np.abs(spans).max() > 1e-12 * float(np.max(high - low)) ** 2:
             raise ValueError("domain polygon has zero area (collinear vertices)")
+        crossing = _crossing_edges(relative)
+        if crossing is not None:
+            i, j = crossing
+            raise ValueError(
+                f"domain polygon intersects itself: edge {i} {_edge(vertices, i)} meets edge {j} {_edge(vertices, j)}"
+            )
         nx = _cells(high[0] - low[0], resolution, "polygon width")
         ny = _cells(high[1] - low[1], resolution, "polygon height")
+        _check_raster_size(nx, ny)
         centres = _pixel_centres((float(low[0]), float(low[1])), resolution, nx, ny)
         inside = Path(vertices).contains_points(centres.reshape(-1, 2)).reshape(nx, ny)
         if not inside.any():
             raise ValueError("domain polygon contains no pixel centre at this resolution")
         return cls((float(low[0]), float(low[1])), float(resolution), inside, vertices.copy())
-
-    @classmethod
-    def from_mask(cls, mask: Any, resolution: float, origin: tuple[float, float] = (0.0, 0.0)) -> "Domain":
-        """A domain given directly as an (nx, ny) boolean raster."""
-        mask = np.asarray(mask, dtype=bool)
-        if mask.ndim != 2 or not mask.any():
-            raise ValueError(f"domain mask must be a 2-D array with some True pixel, got shape {mask.shape}")
-        nx, ny = mask.shape
-        x0, y0 = float(origin[0]), float(origin[1])
-        x1, y1 = x0 + nx * resolution, y0 + ny * resolution
-        outline = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-        return cls((x0, y0), float(resolution), mask.copy(), outline)
 
     @classmethod
     def from_config(cls, config: Any) -> "Domain":
@@ -190,12 +192,73 @@ def l_shaped_room(size: float = 20.0, notch: float = 10.0) -> np.ndarray:
     )
 
 
-def _cells(extent: float, resolution: float, name: str) -> int:
+#: Largest raster accepted (4096 x 4096 pixels): the simulator keeps 40 bytes per pixel per environment.
+MAX_PIXELS = 4096 * 4096
+
+
+def _cells(extent: float, resolution: float, name: str, exact: bool = False) -> int:
+    """Pixels along an extent: its ratio to `resolution` rounded up, or, with `exact`, required
+    to be a whole number (to 1e-9), so that the raster is the extent."""
     if not extent > 0:
         raise ValueError(f"domain {name} must be > 0, got {extent}")
     ratio = extent / resolution
-    count = int(round(ratio)) if math.isclose(ratio, round(ratio), rel_tol=1e-9) else int(math.ceil(ratio))
-    return max(count, 1)
+    if math.isclose(ratio, round(ratio), rel_tol=1e-9) and round(ratio) >= 1:
+        return int(round(ratio))
+    if exact:
+        raise ValueError(
+            f"resolution {resolution} does not divide the domain {name} {extent} ({ratio:.6g} pixels): "
+            "choose a resolution that fits a whole number of pixels (at least one)"
+        )
+    return max(int(math.ceil(ratio)), 1)
+
+
+def _check_raster_size(nx: int, ny: int) -> None:
+    if nx * ny > MAX_PIXELS:
+        raise ValueError(
+            f"domain raster of {nx} x {ny} = {nx * ny:.3g} pixels (about {40 * nx * ny / 2**30:.3g} GiB per "
+            f"environment) exceeds MAX_PIXELS = {MAX_PIXELS}: use a coarser resolution or a smaller domain"
+        )
+
+
+def _edge(vertices: np.ndarray, i: int) -> str:
+    return f"{vertices[i].tolist()} -> {vertices[(i + 1) % len(vertices)].tolist()}"
+
+
+def _crossing_edges(vertices: np.ndarray) -> tuple[int, int] | None:
+    """The first pair of edges (i, j) of the closed polygon that meet other than at the vertex two
+    neighbouring edges share (crossing, touching, or folding back onto each other), or None."""
+    count = len(vertices)
+    starts, ends = vertices, np.roll(vertices, -1, axis=0)
+    directions = ends - starts
+    following = np.roll(directions, -1, axis=0)
+    folds = (np.cross(directions, following) == 0) & (np.einsum("ij,ij->i", directions, following) < 0)
+    if folds.any():
+        i = int(np.argmax(folds))
+        return i, (i + 1) % count
+    i, j = np.triu_indices(count, 2)
+    keep = ~((i == 0) & (j == count - 1))
+    i, j = i[keep], j[keep]
+    p, p2, q, q2 = starts[i], ends[i], starts[j], ends[j]
+    s1, s2, s3, s4 = _side(q, q2, p), _side(q, q2, p2), _side(p, p2, q), _side(p, p2, q2)
+    meets = (s1 * s2 < 0) & (s3 * s4 < 0)
+    meets |= (s1 == 0) & _within(p, q, q2)
+    meets |= (s2 == 0) & _within(p2, q, q2)
+    meets |= (s3 == 0) & _within(q, p, p2)
+    meets |= (s4 == 0) & _within(q2, p, p2)
+    if not meets.any():
+        return None
+    first = int(np.argmax(meets))
+    return int(i[first]), int(j[first])
+
+
+def _side(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Sign of the turn a -> b -> c: +1 left, -1 right, 0 collinear."""
+    return np.sign(np.cross(b - a, c - a))
+
+
+def _within(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether each point lies in the bounding box of segment a-b (on it, if collinear with it)."""
+    return np.all((np.minimum(a, b) <= point) & (point <= np.maximum(a, b)), axis=-1)
 
 
 def _pixel_centres(origin: tuple[float, float], resolution: float, nx: int, ny: int) -> np.ndarray:

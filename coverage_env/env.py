@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -12,6 +13,9 @@ from pettingzoo import ParallelEnv
 from coverage_env.config import CoverageConfig
 from coverage_env.oracle import Oracle
 from coverage_env.sim import CoverageSim
+
+#: Number of most recent positions (the current one included) kept in `CoverageEnv.trails`.
+TRAIL_LENGTH = 65
 
 #: dtype kinds accepted as actions: bool, signed / unsigned integer, float (not str, object, complex).
 _NUMERIC_KINDS = "biuf"
@@ -52,6 +56,7 @@ class CoverageEnv(ParallelEnv):
     C·||p_i - p_j||; `state()` the global state (all positions and features) in `state_space`.
     `area_offsets()` returns every robot's p_i - g_i, g_i the centroid by area of V_i ∩ disk(p_i, r),
     on demand: the extra input of GNNs built with ``area_offsets=True`` (beyond the paper).
+    `trails` holds the last `TRAIL_LENGTH` joint positions, (N, 2) each, that the renderer draws.
 
     ## Rewards
     Every agent receives the same team reward: J(p_t) after each step (`reward_mode="coverage"`),
@@ -106,7 +111,7 @@ class CoverageEnv(ParallelEnv):
             high=np.concatenate([np.tile([x1, y1], n), np.tile(high, n)]).astype(np.float32),
             dtype=np.float32,
         )
-        self.trails: list[np.ndarray] = []
+        self.trails: deque[np.ndarray] = deque(maxlen=TRAIL_LENGTH)
         self._renderer = None
 
     # ---------------------------------------------------------------- spaces
@@ -142,7 +147,8 @@ class CoverageEnv(ParallelEnv):
             warnings.warn(f"CoverageEnv.reset ignores unknown option(s) {sorted(options)}; known: ['positions']")
         self.sim.reset(seeds=[seed], positions=positions)
         self.agents = list(self.possible_agents)
-        self.trails = [self.positions.copy()]
+        self.trails.clear()
+        self.trails.append(self.positions.copy())
         if self.render_mode == "human":
             self.render()
         return self._observations(), self._infos()
@@ -178,27 +184,27 @@ class CoverageEnv(ParallelEnv):
                         return joint
             except (KeyError, TypeError, ValueError):
                 pass
-        self._diagnose_actions(actions)
-        raise AssertionError("unreachable: _diagnose_actions raises on every invalid action dict")
+        raise self._action_error(actions)
 
-    def _diagnose_actions(self, actions: dict[str, Any]) -> None:
+    def _action_error(self, actions: dict[str, Any]) -> ValueError:
         unknown = sorted(set(actions) - set(self.agents))
         if unknown:
-            raise ValueError(f"actions for unknown or finished agent(s) {unknown}")
+            return ValueError(f"actions for unknown or finished agent(s) {unknown}")
         for agent in self.agents:
             if agent not in actions:
-                raise ValueError(f"action missing for agent {agent!r}")
+                return ValueError(f"action missing for agent {agent!r}")
             try:
                 action = np.asarray(actions[agent])
                 if action.dtype.kind not in _NUMERIC_KINDS:  # strings, None, objects, complex
                     raise TypeError
                 action = action.astype(np.float64)
             except (TypeError, ValueError):
-                raise ValueError(f"action of agent {agent!r} is not numeric: {actions[agent]!r}") from None
+                return ValueError(f"action of agent {agent!r} is not numeric: {actions[agent]!r}")
             if action.shape != (2,):
-                raise ValueError(f"action of agent {agent!r} has shape {action.shape}, expected (2,)")
+                return ValueError(f"action of agent {agent!r} has shape {action.shape}, expected (2,)")
             if not np.all(np.isfinite(action)):
-                raise ValueError(f"action of agent {agent!r} is not finite: {action.tolist()}")
+                return ValueError(f"action of agent {agent!r} is not finite: {action.tolist()}")
+        return ValueError(f"actions must map each live agent to a finite (2,) number array, got {actions!r}")
 
     # ------------------------------------------------------------ read-outs
     @property

@@ -24,6 +24,9 @@ stack of configurations.
 
 Each environment owns a `numpy.random.Generator`; resetting environment b with seed s draws its
 density and start from ``default_rng(s)`` alone, so results do not depend on the batch size.
+
+Nothing invalid is ever scored: `step` refuses actions that are not finite (naming the environment
+and robot) and environments never reset, and a J that is not finite raises `FloatingPointError`.
 """
 
 from __future__ import annotations
@@ -78,6 +81,7 @@ class CoverageSim:
         self._area_tables: np.ndarray | None = None
         self.reward = np.zeros(b)
         self.previous_reward = np.zeros(b)
+        self.started = np.zeros(b, dtype=bool)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -114,6 +118,7 @@ class CoverageSim:
             self.tables[b] = row_tables(self.density[b], self.domain)
             self.positions[b] = self._clustered_start(rng) if positions is None else positions[slot]
             self.steps[b] = 0
+        self.started[indices] = True
         self._update(indices)
         self.previous_reward[indices] = self.reward[indices]
 
@@ -124,7 +129,8 @@ class CoverageSim:
         if array.shape == (n, 2) and count == 1:
             array = array[None]
         if array.shape != (count, n, 2):
-            raise ValueError(f"positions must have shape ({n}, 2) per environment, got {np.shape(positions)}")
+            expected = f"({count}, {n}, 2)" + (f" or ({n}, 2)" if count == 1 else "")
+            raise ValueError(f"positions of {count} environment(s) must have shape {expected}, got {np.shape(positions)}")
         if not np.all(np.isfinite(array)):
             raise ValueError("positions contain NaN or inf")
         outside = ~self.domain.contains(array)
@@ -134,32 +140,63 @@ class CoverageSim:
         return array.copy()
 
     def _clustered_start(self, rng: np.random.Generator) -> np.ndarray:
+        """N robots uniform in a disk of radius `init_spread` around a centre uniform in the domain
+        (moved inwards so the disk fits where the domain is wide enough). The whole cluster is
+        redrawn until every robot lies inside the domain; when `_START_ATTEMPTS` draws all fail (a
+        team so large that nearly every draw has a robot outside), the last centre is kept and
+        only the robots outside it are redrawn."""
         n, spread = self.config.n_robots, self.config.init_spread
         x0, y0, x1, y1 = self.domain.bounds
         for _ in range(_START_ATTEMPTS):
             centre = self.domain.sample(rng, 1)[0]
             centre[0] = np.clip(centre[0], x0 + min(spread, (x1 - x0) / 2), x1 - min(spread, (x1 - x0) / 2))
             centre[1] = np.clip(centre[1], y0 + min(spread, (y1 - y0) / 2), y1 - min(spread, (y1 - y0) / 2))
-            radius = spread * np.sqrt(rng.random(n))
-            angle = rng.uniform(0.0, 2.0 * np.pi, n)
-            start = centre + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
-            if self.domain.contains(start).all():
+            start = centre + _disk_points(rng, n, spread)
+            inside = self.domain.contains(start)
+            if inside.all():
                 return start
-        raise RuntimeError(f"could not place a start cluster of radius {spread} inside the domain")
+        for _ in range(_START_ATTEMPTS):
+            outside = np.flatnonzero(~inside)
+            start[outside] = centre + _disk_points(rng, len(outside), spread)
+            inside = self.domain.contains(start)
+            if inside.all():
+                return start
+        raise RuntimeError(
+            f"could not place {n} robots in the domain within init_spread={spread} of the centre {centre.tolist()}"
+        )
 
     # ------------------------------------------------------------------- step
     def step(self, actions: np.ndarray) -> np.ndarray:
         """Move every robot by its action (B, N, 2), scaled down to `max_speed` if longer.
 
         Robots stop at the domain's boundary (at walls, for non-convex domains). Returns the
-        rewards (B,) of `config.reward_mode`. Actions must be finite (callers validate).
+        rewards (B,) of `config.reward_mode`. Raises `ValueError` for actions of another shape or
+        not finite, and `RuntimeError` if an environment was never reset; the state is then
+        left untouched.
         """
-        actions = clip_speed(np.asarray(actions, dtype=np.float64), self.config.max_speed)
+        if not self.started.all():
+            raise RuntimeError(f"step() before reset() of environment(s) {np.flatnonzero(~self.started).tolist()}")
+        actions = clip_speed(self.validate_actions(actions), self.config.max_speed)
         self.positions = self.constrain_motion(self.positions, self.positions + actions)
         self.steps += 1
         self.previous_reward = self.reward.copy()
         self._update(np.arange(self.n_envs))
         return self.rewards()
+
+    def validate_actions(self, actions: Any) -> np.ndarray:
+        """(B, N, 2) float64 `actions`, or `ValueError` naming the first bad environment and robot."""
+        expected = (self.n_envs, self.config.n_robots, 2)
+        try:
+            array = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numbers of shape {expected}, got {type(actions).__name__}") from None
+        if array.shape != expected:
+            raise ValueError(f"actions must have shape {expected} (environments, robots, 2), got {array.shape}")
+        bad = ~np.isfinite(array).all(axis=-1)
+        if bad.any():
+            env, robot = np.argwhere(bad)[0]
+            raise ValueError(f"action of robot_{robot} in environment {env} is not finite: {array[env, robot].tolist()}")
+        return array
 
     def constrain_motion(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Where robots moving in straight lines from `start` to `target` end up inside the domain."""
@@ -187,7 +224,11 @@ class CoverageSim:
                 self.moments = cell_moments(self.positions, self.tables, origin, h, radius)
             for name in fresh.__dataclass_fields__:
                 getattr(self.moments, name)[indices] = getattr(fresh, name)
-        self.reward = self.moments.reward
+        reward = self.moments.reward
+        broken = ~np.isfinite(reward)
+        if broken.any():
+            raise FloatingPointError(f"coverage J is not finite in environment(s) {np.flatnonzero(broken).tolist()}")
+        self.reward = reward
 
     # ------------------------------------------------------------- read-outs
     def rewards(self) -> np.ndarray:
@@ -247,6 +288,13 @@ class CoverageSim:
         return Oracle(density, self.domain, mixture, tables)
 
 
+def _disk_points(rng: np.random.Generator, count: int, radius: float) -> np.ndarray:
+    """(count, 2) offsets uniform in the disk of `radius` around the origin."""
+    distance = radius * np.sqrt(rng.random(count))
+    angle = rng.uniform(0.0, 2.0 * np.pi, count)
+    return np.stack([distance * np.cos(angle), distance * np.sin(angle)], axis=-1)
+
+
 def peaks_sensed(means: np.ndarray, positions: np.ndarray, sensing_radius: float) -> np.ndarray:
     """(..., K) bool: whether each of the means (..., K, 2) is within `sensing_radius` of one of the
     robots (..., N, 2) (leading axes broadcast)."""
@@ -278,7 +326,14 @@ def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
 
 
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
-    """Scale each action (..., 2) down to norm `max_speed` where it is longer."""
+    """Scale each finite action (..., 2) down to norm `max_speed` where it is longer (also where
+    its norm overflows float64: such an action is first divided by its largest component)."""
     norms = np.hypot(actions[..., 0], actions[..., 1])
+    overflow = np.isinf(norms)
+    if overflow.any():
+        largest = np.abs(actions[overflow]).max(axis=-1, keepdims=True)
+        actions = actions.copy()
+        actions[overflow] /= largest
+        norms[overflow] = np.hypot(actions[overflow][..., 0], actions[overflow][..., 1])
     scale = np.minimum(1.0, max_speed / np.maximum(norms, 1e-300))
     return actions * scale[..., None]

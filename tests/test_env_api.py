@@ -275,7 +275,7 @@ def test_constructor_keywords_and_spaces():
     while env.agents:
         env.step({a: np.array([1.0, 1.0]) for a in env.agents})
         steps += 1
-        assert np.all(np.linalg.norm(np.diff(np.stack(env.trails[-2:]), axis=0), axis=-1) <= 0.5 + 1e-12)
+        assert np.all(np.linalg.norm(np.diff(np.stack(list(env.trails)[-2:]), axis=0), axis=-1) <= 0.5 + 1e-12)
     assert steps == 9
 
 
