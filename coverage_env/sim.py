@@ -328,7 +328,8 @@ def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
     """Scale each finite action (..., 2) down to norm `max_speed` where it is longer (also where
     its norm overflows float64: such an action is first divided by its largest component)."""
-    norms = np.hypot(actions[..., 0], actions[..., 1])
+    with np.errstate(over="ignore"):
+        norms = np.hypot(actions[..., 0], actions[..., 1])
     overflow = np.isinf(norms)
     if overflow.any():
         largest = np.abs(actions[overflow]).max(axis=-1, keepdims=True)
