@@ -15,9 +15,8 @@ landscape; any other domain is drawn with x to the right and y up. The longer si
 `long_side` pixels (default 1000), so the default domain gives a 200 x 1000 map plus a 22-pixel
 caption: frames of shape (222, 1000, 3).
 
-Drawing uses pygame-ce (``pip install pygame-ce``, or ``pip install "coverage_env[render]"``),
-imported on first use; "rgb_array" frames are drawn offscreen and need no display. GIFs need
-imageio (``pip install imageio``).
+Drawing uses pygame-ce and GIFs imageio (both in ``pip install "coverage_env[render]"``),
+imported on first use; "rgb_array" frames are drawn offscreen and need no display.
 """
 
 from __future__ import annotations
@@ -26,7 +25,8 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
-from gymnasium.error import DependencyNotInstalled
+
+from coverage_env.extras import require
 
 RENDER_MODES = ("human", "rgb_array")
 CAPTION_HEIGHT = 22
@@ -53,16 +53,6 @@ def _density_lut() -> np.ndarray:
     return np.vstack([np.stack(channels, axis=-1), _OUTSIDE]).round().astype(np.uint8)
 
 
-def _import_pygame() -> Any:
-    try:
-        import pygame
-    except ImportError as error:
-        raise DependencyNotInstalled(
-            'pygame is not installed; run `pip install pygame-ce` (or `pip install "coverage_env[render]"`)'
-        ) from error
-    return pygame
-
-
 class Renderer:
     """Draws frames of a `CoverageEnv` (see the module docstring for what a frame shows).
 
@@ -79,7 +69,7 @@ class Renderer:
         self.mode = mode
         self.fps = fps
         self.long_side = long_side
-        self._pygame = _import_pygame()
+        self._pygame = require("pygame")
         self._pygame.font.init()
         self._font = self._pygame.font.Font(None, 20)
         self._lut = _density_lut()
@@ -256,10 +246,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str, fps: int = 8) -> None:
     """Write (H, W, 3) uint8 `frames` to an endlessly looping GIF at `path`, `fps` frames a second."""
     if len(frames) == 0:
         raise ValueError("save_gif needs at least one frame")
-    try:
-        import imageio.v3 as iio
-    except ImportError as error:
-        raise DependencyNotInstalled("imageio is not installed; run `pip install imageio`") from error
+    iio = require("imageio.v3")
     iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
 
 
