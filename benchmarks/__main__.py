@@ -9,6 +9,10 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from coverage_env.cli import one_line_errors
+from imitation.dataset import FolderInUse
+from imitation.train import TrainingDiverged
+
 COMMANDS = {
     "main": "benchmarks.main",
     "baselines": "benchmarks.baselines",
@@ -25,6 +29,10 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the command line `argv` (default: ``sys.argv[1:]``). Bad arguments exit with argparse's
+    one-line error (status 2); a refused dataset, checkpoint or setting (`ValueError`), a folder
+    another writer holds (`FolderInUse`) or a model training that diverged (`TrainingDiverged`)
+    exits with one line ``error: ...`` (status 1)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     modules = {}
@@ -33,7 +41,8 @@ def main(argv: list[str] | None = None) -> None:
         modules[name] = module
         module.add_arguments(commands.add_parser(name, help=(module.__doc__ or "").splitlines()[0]))
     args = parser.parse_args(argv)
-    modules[args.command].run(args)
+    with one_line_errors(ValueError, FolderInUse, TrainingDiverged):
+        modules[args.command].run(args)
 
 
 if __name__ == "__main__":

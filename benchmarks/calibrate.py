@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from benchmarks.evaluate import evaluate
+from coverage_env.cli import nonnegative_float, nonnegative_int, output_file, positive_int
 from coverage_env.config import CoverageConfig
 from policies import LloydPolicy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--spreads", type=float, nargs="+", default=[1.0, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0])
-    parser.add_argument("--trials", type=int, default=100)
-    parser.add_argument("--first-seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="optional JSON file for the sweep")
+    parser.add_argument("--spreads", type=nonnegative_float, nargs="+", default=[1.0, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0])
+    parser.add_argument("--trials", type=positive_int, default=100)
+    parser.add_argument("--first-seed", type=nonnegative_int, default=0)
+    parser.add_argument("--out", type=output_file(".json"), default=None, help="optional JSON file for the sweep")
 
 
 def run(args: argparse.Namespace) -> list[dict]:

@@ -92,6 +92,7 @@ from benchmarks import figures
 from benchmarks.baselines import write_results
 from benchmarks.evaluate import Evaluation, evaluate, trajectories
 from benchmarks.models import ModelCache, ModelSpec, ResolvedModel, TrainingSizes
+from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.domain import l_shaped_room
 from policies import ExpertPolicy, LloydPolicy
@@ -538,25 +539,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     command = parser.prog.split()[-1]
     parser.description = DESCRIPTIONS.get(command, __doc__.splitlines()[0]) + (
         ". See `python -m pydoc benchmarks.experiments` for the sizes of each mode.")
-    parser.add_argument("--out", type=Path, default=None,
+    parser.add_argument("--out", type=output_folder, default=None,
                         help="output folder of this run (default runs/experiments, runs/experiments-quick with --quick)")
-    parser.add_argument("--models", type=Path, default=Path("runs/models"),
+    parser.add_argument("--models", type=output_folder, default=Path("runs/models"),
                         help="model cache folder (default runs/models)")
-    parser.add_argument("--quick", action="store_true", help="20 trials and small training sets (all: <= 10 min)")
-    parser.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--trials", type=int, default=None, help="episodes per controller and cell (default 100)")
-    parser.add_argument("--first-seed", type=int, default=10_000, help="seed of the first evaluation episode")
+    size = parser.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", help="20 trials and small training sets (all: <= 10 min)")
+    size.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--trials", type=positive_int, default=None,
+                        help="episodes per controller and cell (default 100)")
+    parser.add_argument("--first-seed", type=nonnegative_int, default=10_000,
+                        help="seed of the first evaluation episode")
     parser.add_argument("--no-shipped", action="store_true",
                         help="train the N=10, r=2 models too instead of using the shipped checkpoints")
-    parser.add_argument("--train-episodes", type=int, default=None, help="override the expert episodes per model")
-    parser.add_argument("--epochs", type=int, default=None, help="override the behaviour-cloning epochs")
-    parser.add_argument("--workers", type=int, default=None, help="data-generation processes (default: all cores)")
+    parser.add_argument("--train-episodes", type=positive_int, default=None,
+                        help="override the expert episodes per model")
+    parser.add_argument("--epochs", type=positive_int, default=None, help="override the behaviour-cloning epochs")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="data-generation processes (default: all cores)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def context_from_args(args: argparse.Namespace) -> Context:
-    if args.tiny and args.quick:
-        raise SystemExit("--tiny and --quick exclude each other")
     mode = MODES["tiny" if args.tiny else "quick" if args.quick else "full"]
     changes = {}
     if args.train_episodes is not None:
@@ -568,8 +572,6 @@ def context_from_args(args: argparse.Namespace) -> Context:
     if changes:
         mode = dataclasses.replace(mode, sizes=dataclasses.replace(mode.sizes, **changes))
     trials = mode.trials if args.trials is None else args.trials
-    if trials < 1:
-        raise SystemExit("--trials must be >= 1")
     sizes = mode.sizes
     train_seeds = range(sizes.first_seed, sizes.first_seed + sizes.episodes)
     evaluation_seeds = range(args.first_seed, args.first_seed + max(trials, mode.candidates))

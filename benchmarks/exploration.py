@@ -20,6 +20,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from benchmarks.evaluate import trajectories
+from coverage_env.cli import nonnegative_int, positive_float, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.sim import peaks_sensed
 
@@ -90,10 +91,10 @@ def cost_by_unsensed_peaks(record: ExplorationRecord) -> list[dict[str, float]]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", default="paper-k2-dagger",
                         help="a shipped GNN checkpoint name or path, or 'lloyd' or 'expert' (default paper-k2-dagger)")
-    parser.add_argument("--action-gain", type=float, default=None,
+    parser.add_argument("--action-gain", type=positive_float, default=None,
                         help="a GNN's action gain (default: the one stored in its checkpoint)")
-    parser.add_argument("--episodes", type=int, default=1000, help="episodes (default 1000)")
-    parser.add_argument("--first-seed", type=int, default=2_000_000, help="seed of the first episode")
+    parser.add_argument("--episodes", type=positive_int, default=1000, help="episodes (default 1000)")
+    parser.add_argument("--first-seed", type=nonnegative_int, default=2_000_000, help="seed of the first episode")
 
 
 def make_policy(name: str, action_gain: float | None) -> Any:
@@ -111,8 +112,6 @@ def make_policy(name: str, action_gain: float | None) -> Any:
 
 
 def run(args: argparse.Namespace) -> None:
-    if args.episodes < 1:
-        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
     seeds = range(args.first_seed, args.first_seed + args.episodes)
     record = explore(make_policy(args.policy, args.action_gain), CoverageConfig(), seeds)
     print(f"{args.policy} on seeds {seeds.start}-{seeds.stop - 1}: mean final J {record.final_rewards.mean():.2f}")

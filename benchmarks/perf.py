@@ -154,6 +154,36 @@ def bc_training_batch_256_samples_per_second(repeats: int) -> tuple[float, str]:
     return _bc_samples_per_second(repeats, 256), "samples/s, BC training, K=2, batch 256, CPU"
 
 
+def _gnn_actions_per_second(repeats: int, batch: int) -> tuple[float, str]:
+    """Robot actions per second of the shipped paper-k2 `GNNPolicy.act_batch` on B fixed states
+    (the paper config's starts; the env's own work excluded), about 1,000 graphs per repeat."""
+    import torch
+
+    from policies.gnn import GNNPolicy
+
+    policy = GNNPolicy.pretrained("paper-k2")
+    sim = CoverageSim(n_envs=batch)
+    sim.reset(seeds=list(range(batch)))
+    policy.reset_batch(sim)
+    state = sim.features(), sim.moments.adjacency, sim.positions
+    calls = max(1, 1000 // batch)
+
+    def act() -> None:
+        for _ in range(calls):
+            policy.act_batch(*state)
+
+    rate = calls * batch * sim.config.n_robots / median_seconds(act, repeats)
+    return rate, f"robot actions/s, paper-k2 act_batch, B={batch} N=10, {torch.get_num_threads()} torch threads"
+
+
+def gnn_inference_1_actions_per_second(repeats: int) -> tuple[float, str]:
+    return _gnn_actions_per_second(repeats, 1)
+
+
+def gnn_inference_100_actions_per_second(repeats: int) -> tuple[float, str]:
+    return _gnn_actions_per_second(repeats, 100)
+
+
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "env_step": env_steps_per_second,
     "sim_batched": sim_robot_steps_per_second,
@@ -163,6 +193,8 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "data_generation": data_generation_episodes_per_second,
     "bc_training": bc_training_samples_per_second,
     "bc_training_256": bc_training_batch_256_samples_per_second,
+    "gnn_inference_1": gnn_inference_1_actions_per_second,
+    "gnn_inference_100": gnn_inference_100_actions_per_second,
 }
 
 
@@ -175,5 +207,5 @@ def run(args: argparse.Namespace) -> dict[str, float]:
     for name in names:
         value, unit = FIGURES[name](args.repeats)
         results[name] = value
-        print(f"{name:<14}{value:>14,.3f}  {unit}", flush=True)
+        print(f"{name:<18}{value:>14,.3f}  {unit}", flush=True)
     return results

@@ -36,6 +36,7 @@ and to the same Voronoi neighbours. A robot with an empty cell has centroid equa
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numba
@@ -55,6 +56,8 @@ _NEGLIGIBLE = 1e-12
 _LARGE_CONFIGURATION = 8192
 # Teams up to this size sort their neighbours by insertion.
 _INSERTION_SORT_MAX = 128
+# Whether `_start_threads` has run.
+_threads_started = False
 
 
 @dataclass(frozen=True)
@@ -116,9 +119,13 @@ def cell_moments(
     arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
                  float(sensing_radius), bool(graph), out, adjacency)
     if batch == 1 and n_robots * tables.shape[1] >= _LARGE_CONFIGURATION:
+        _start_threads()
         _single_large(*arguments, numba.get_num_threads())
+    elif batch >= 4:
+        _start_threads()
+        _batch_parallel(*arguments)
     else:
-        (_batch_parallel if batch >= 4 else _batch_serial)(*arguments)
+        _batch_serial(*arguments)
     moments = CellMoments(
         mass=out[..., _MASS],
         centroid=out[..., _CX:_CY + 1],
@@ -167,9 +174,32 @@ def lloyd_iterations(
     batch = positions.shape[0]
     slots = _raster_slots(slots, batch, tables.shape[0])
     iterations = np.zeros(batch, dtype=np.int64)
+    _start_threads()
     _lloyd_batch(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution), int(max_iterations),
                  float(tolerance), iterations)
     return positions, iterations
+
+
+def _start_threads() -> None:
+    """Start numba's threads (done once per process, before the first parallel kernel) without
+    changing torch's thread count.
+
+    Numba's OpenMP threading layer starts by calling ``omp_set_num_threads(numba's thread count)``
+    on the calling thread. torch's CPU build uses the same OpenMP runtime (libgomp) and, once it has
+    run in that thread, reports and uses that setting as its own thread count, so a
+    ``torch.set_num_threads(1)`` made before the first parallel kernel would silently become all
+    cores. The count torch had is put back; numba keeps its own count (its parallel regions name
+    their thread count).
+    """
+    global _threads_started
+    if _threads_started:
+        return
+    torch = sys.modules.get("torch")
+    torch_threads = torch.get_num_threads() if torch is not None else None
+    numba.get_num_threads()  # starts the threading layer
+    if torch is not None and torch.get_num_threads() != torch_threads:
+        torch.set_num_threads(torch_threads)
+    _threads_started = True
 
 
 def _raster_slots(slots: np.ndarray | None, batch: int, rasters: int) -> np.ndarray:

@@ -13,30 +13,37 @@ Examples::
 
 Config fields of the environment (`--n-robots`, `--sensing-radius`, ...) default to the paper
 config; `generate` stores them in the dataset's manifest, and `train`/`dagger` read them back.
+
+Every run that writes holds the writer lock (`imitation.dataset.writer_lock`) of its output folder
+(`generate`: the dataset folder; `train`, `dagger`, `gain --write`: the checkpoint's folder, and
+`dagger` also the rollouts' folder): a second run writing there is refused while the first is alive.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
+from contextlib import ExitStack, nullcontext
 from pathlib import Path
 
+from coverage_env.cli import (existing_file, existing_folder, fraction, fraction_below_one, nonnegative_float,
+                              nonnegative_int, one_line_errors, output_file, output_folder, positive_float,
+                              positive_int, radius)
 from coverage_env.config import CoverageConfig
-from imitation.dataset import MANIFEST, generate, load, with_area_offsets
+from imitation.dataset import FolderInUse, generate, load, read_manifests, with_area_offsets, writer_lock
 from imitation.gain import select_action_gain
-from imitation.train import SCHEDULES, TrainConfig, checkpoint_metadata, dagger, train_bc
+from imitation.train import SCHEDULES, TrainConfig, TrainingDiverged, checkpoint_metadata, dagger, train_bc
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
 
 
 def _env_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("environment (CoverageConfig fields)")
-    group.add_argument("--n-robots", type=int, default=None)
-    group.add_argument("--sensing-radius", type=float, default=None)
-    group.add_argument("--max-cycles", type=int, default=None)
-    group.add_argument("--n-peaks", type=int, default=None)
-    group.add_argument("--init-spread", type=float, default=None)
+    group.add_argument("--n-robots", type=positive_int, default=None)
+    group.add_argument("--sensing-radius", type=radius, default=None)
+    group.add_argument("--max-cycles", type=positive_int, default=None)
+    group.add_argument("--n-peaks", type=positive_int, default=None)
+    group.add_argument("--init-spread", type=nonnegative_float, default=None)
 
 
 def _env_config(args: argparse.Namespace) -> CoverageConfig:
@@ -47,32 +54,21 @@ def _env_config(args: argparse.Namespace) -> CoverageConfig:
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("training")
     defaults = TrainConfig()
-    group.add_argument("--epochs", type=int, default=defaults.epochs)
-    group.add_argument("--batch-size", type=int, default=defaults.batch_size)
-    group.add_argument("--lr", type=float, default=defaults.lr)
+    group.add_argument("--epochs", type=positive_int, default=defaults.epochs)
+    group.add_argument("--batch-size", type=positive_int, default=defaults.batch_size)
+    group.add_argument("--lr", type=positive_float, default=defaults.lr)
     group.add_argument("--schedule", choices=SCHEDULES, default=defaults.schedule,
                        help="learning-rate schedule: constant, or cosine decay to 0 over the epochs")
-    group.add_argument("--val-fraction", type=float, default=defaults.val_fraction)
-    group.add_argument("--seed", type=int, default=defaults.seed)
-    group.add_argument("--threads", type=int, default=None)
-    group.add_argument("--log", type=Path, default=None, help="CSV log of every epoch")
-    group.add_argument("--tensorboard", type=Path, default=None, help="TensorBoard log folder (optional)")
+    group.add_argument("--val-fraction", type=fraction_below_one, default=defaults.val_fraction)
+    group.add_argument("--seed", type=nonnegative_int, default=defaults.seed)
+    group.add_argument("--threads", type=positive_int, default=None)
+    group.add_argument("--log", type=output_file(".csv"), default=None, help="CSV log of every epoch")
+    group.add_argument("--tensorboard", type=output_folder, default=None, help="TensorBoard log folder (optional)")
 
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, schedule=args.schedule,
                        val_fraction=args.val_fraction, seed=args.seed, threads=args.threads)
-
-
-def _manifests(folders: list[Path]) -> list[dict]:
-    return [json.loads((Path(folder) / MANIFEST).read_text()) for folder in folders]
-
-
-def _dataset_config(manifests: list[dict]) -> CoverageConfig:
-    configs = [manifest["config"] for manifest in manifests]
-    if any(c != configs[0] for c in configs[1:]):
-        raise SystemExit("the dataset folders were generated with different environment configs")
-    return CoverageConfig.from_json(configs[0])
 
 
 def _data_summary(folders: list[Path], manifests: list[dict], data: dict) -> dict:
@@ -81,70 +77,88 @@ def _data_summary(folders: list[Path], manifests: list[dict], data: dict) -> dic
             "samples": int(data["features"].shape[0] * data["features"].shape[1]), "seed_ranges": ranges}
 
 
-def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv[1:] if argv is None else argv
+def _parser() -> argparse.ArgumentParser:
+    """The command line; every argument's type checks its value (see `coverage_env.cli`)."""
     parser = argparse.ArgumentParser(prog="python -m imitation", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
 
     gen = commands.add_parser("generate", help="expert rollouts into a sharded dataset (resumable)")
-    gen.add_argument("--out", type=Path, required=True)
-    gen.add_argument("--episodes", type=int, required=True)
-    gen.add_argument("--shard-size", type=int, default=50)
-    gen.add_argument("--first-seed", type=int, default=0)
-    gen.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    gen.add_argument("--out", type=output_folder, required=True)
+    gen.add_argument("--episodes", type=positive_int, required=True)
+    gen.add_argument("--shard-size", type=positive_int, default=50)
+    gen.add_argument("--first-seed", type=nonnegative_int, default=0)
+    gen.add_argument("--workers", type=positive_int, default=None, help="local processes (default: all cores)")
     gen.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                      help="run on Ray: no ADDRESS starts a local instance, else ray.init(address=ADDRESS)")
-    gen.add_argument("--expert-runs", type=int, default=16, help="M, random starts of the expert")
+    gen.add_argument("--expert-runs", type=positive_int, default=16, help="M, random starts of the expert")
     _env_arguments(gen)
 
     train = commands.add_parser("train", help="behaviour cloning")
-    train.add_argument("--data", type=Path, nargs="+", required=True)
-    train.add_argument("--out", type=Path, required=True, help="checkpoint path (.pt)")
-    train.add_argument("--k-hops", type=int, default=2)
-    train.add_argument("--width", type=int, default=64)
-    train.add_argument("--layers", type=int, default=2)
-    train.add_argument("--edge-scale", type=float, default=GNNConfig().edge_scale)
+    train.add_argument("--data", type=existing_folder, nargs="+", required=True)
+    train.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
+    train.add_argument("--k-hops", type=nonnegative_int, default=2)
+    train.add_argument("--width", type=positive_int, default=64)
+    train.add_argument("--layers", type=positive_int, default=2)
+    train.add_argument("--edge-scale", type=positive_float, default=GNNConfig().edge_scale)
     train.add_argument("--area-offsets", action="store_true",
                        help="beyond the paper: also feed each robot p - g (see policies.gnn)")
     _train_arguments(train)
 
     dag = commands.add_parser("dagger", help="DAgger rounds starting from a checkpoint")
-    dag.add_argument("--data", type=Path, nargs="+", required=True, help="expert datasets to aggregate with")
-    dag.add_argument("--init", type=Path, required=True, help="checkpoint to start from")
-    dag.add_argument("--out", type=Path, required=True, help="checkpoint path (.pt)")
-    dag.add_argument("--rounds", type=int, default=3)
-    dag.add_argument("--episodes-per-round", type=int, default=500)
-    dag.add_argument("--first-seed", type=int, default=1_000_000, help="seeds of the rollouts (keep apart from data)")
-    dag.add_argument("--rollouts", type=Path, default=None, help="where to keep the relabelled rollouts")
-    dag.add_argument("--beta", type=float, default=0.0,
+    dag.add_argument("--data", type=existing_folder, nargs="+", required=True,
+                     help="expert datasets to aggregate with")
+    dag.add_argument("--init", type=existing_file, required=True, help="checkpoint to start from")
+    dag.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
+    dag.add_argument("--rounds", type=positive_int, default=3)
+    dag.add_argument("--episodes-per-round", type=positive_int, default=500)
+    dag.add_argument("--first-seed", type=nonnegative_int, default=1_000_000,
+                     help="seeds of the rollouts (keep apart from data)")
+    dag.add_argument("--rollouts", type=output_folder, default=None, help="where to keep the relabelled rollouts")
+    dag.add_argument("--beta", type=fraction, default=0.0,
                      help="round i drives with the expert with probability beta^(i+1) (default 0: the GNN alone)")
-    dag.add_argument("--validation-episodes", type=int, default=0,
+    dag.add_argument("--validation-episodes", type=nonnegative_int, default=0,
                      help="score every round by mean final J on this many held-out episodes and keep the best")
-    dag.add_argument("--validation-first-seed", type=int, default=2_000_000)
-    dag.add_argument("--action-gain", type=float, default=1.0,
+    dag.add_argument("--validation-first-seed", type=nonnegative_int, default=2_000_000)
+    dag.add_argument("--action-gain", type=positive_float, default=1.0,
                      help="gain on the GNN's outputs while it drives and is scored (default 1, the raw outputs: "
                           "with the shipped models' gains in the loop DAgger made them worse); choose the deployed "
                           "gain afterwards with `gain`")
     _train_arguments(dag)
 
     gain = commands.add_parser("gain", help="choose a checkpoint's action gain on held-out episodes")
-    gain.add_argument("--checkpoint", type=Path, required=True)
-    gain.add_argument("--gains", type=float, nargs="+", required=True, help="candidate gains")
-    gain.add_argument("--episodes", type=int, default=2000)
-    gain.add_argument("--first-seed", type=int, default=2_000_000, help="seeds of the held-out episodes")
+    gain.add_argument("--checkpoint", type=existing_file, required=True)
+    gain.add_argument("--gains", type=positive_float, nargs="+", required=True, help="candidate gains")
+    gain.add_argument("--episodes", type=positive_int, default=2000)
+    gain.add_argument("--first-seed", type=nonnegative_int, default=2_000_000, help="seeds of the held-out episodes")
     gain.add_argument("--write", action="store_true", help="store the best gain in the checkpoint's metadata")
+    return parser
 
-    args = parser.parse_args(argv)
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the command line `argv` (default: ``sys.argv[1:]``). Bad arguments exit with argparse's
+    one-line error (status 2); a refused dataset, checkpoint or setting (`ValueError`, such as
+    `DatasetError`), an output folder another writer holds (`FolderInUse`) or a training run that
+    diverged (`TrainingDiverged`) exits with one line ``error: ...`` (status 1)."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = _parser().parse_args(argv)
     command = "python -m imitation " + shlex.join(argv)
-    if args.command == "generate":
-        manifest = generate(args.out, _env_config(args), args.episodes, args.shard_size, args.first_seed,
-                            expert={"n_runs": args.expert_runs}, workers=args.workers,
-                            ray_address=args.ray or None, use_ray=args.ray is not None)
-        print(f"{manifest['episodes']} episodes in {args.out}")
-    elif args.command == "train":
-        manifests = _manifests(args.data)
-        env_config = _dataset_config(manifests)
+    with one_line_errors(ValueError, FolderInUse, TrainingDiverged):
+        COMMANDS[args.command](args, command)
+
+
+def _generate(args: argparse.Namespace, command: str) -> None:
+    manifest = generate(args.out, _env_config(args), args.episodes, args.shard_size, args.first_seed,
+                        expert={"n_runs": args.expert_runs}, workers=args.workers,
+                        ray_address=args.ray or None, use_ray=args.ray is not None)
+    print(f"{manifest['episodes']} episodes in {args.out}")
+
+
+def _train(args: argparse.Namespace, command: str) -> None:
+    """Behaviour cloning, holding the writer lock of the checkpoint's folder from start to end."""
+    with writer_lock(args.out.parent):
+        manifests = read_manifests(args.data)
+        env_config = CoverageConfig.from_json(manifests[0]["config"])
         data = load(args.data)
         architecture = GNNConfig(k_hops=args.k_hops, width=args.width, layers=args.layers, edge_scale=args.edge_scale,
                                  area_offsets=args.area_offsets)
@@ -154,28 +168,38 @@ def main(argv: list[str] | None = None) -> None:
         summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, summary, result, _train_config(args), command))
-        print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
-    elif args.command == "gain":
-        _choose_gain(args, command)
-    else:
-        manifests = _manifests(args.data)
-        env_config = _dataset_config(manifests)
+    print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
+
+
+def _dagger(args: argparse.Namespace, command: str) -> None:
+    """DAgger, holding the writer locks of the checkpoint's folder and of the rollouts' folder."""
+    rollouts = args.rollouts or args.out.with_suffix(".rollouts")
+    with ExitStack() as locks:
+        for folder in {path.resolve(): path for path in (args.out.parent, rollouts)}.values():
+            locks.enter_context(writer_lock(folder))
+        manifests = read_manifests(args.data)
+        env_config = CoverageConfig.from_json(manifests[0]["config"])
         data = load(args.data)
         model, metadata = load_checkpoint(args.init)
-        rollouts = args.rollouts or args.out.with_suffix(".rollouts")
         validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
         result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
                                 rollouts, _train_config(args), beta=args.beta, validation_seeds=validation,
                                 log_csv=args.log, tensorboard=args.tensorboard, action_gain=args.action_gain)
-        extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init), "initial_training": metadata.get("training"),
-                 "action_gain": args.action_gain}
+        extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init),
+                 "initial_training": metadata.get("training"), "action_gain": args.action_gain}
         summary = _data_summary(args.data, manifests, data)
         save_checkpoint(args.out, result.model,
                         checkpoint_metadata(env_config, summary, result, _train_config(args), command, extra))
-        print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
+    print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
 
 
 def _choose_gain(args: argparse.Namespace, command: str) -> None:
+    """`_sweep_gains`; with --write, holding the writer lock of the checkpoint's folder."""
+    with writer_lock(args.checkpoint.parent) if args.write else nullcontext():
+        _sweep_gains(args, command)
+
+
+def _sweep_gains(args: argparse.Namespace, command: str) -> None:
     """Sweep the candidate gains of `args.checkpoint`, print the table, and with --write store the best."""
     model, metadata = load_checkpoint(args.checkpoint)
     env_config = CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
@@ -191,6 +215,9 @@ def _choose_gain(args: argparse.Namespace, command: str) -> None:
         kept["action_gain_selection"] = {"command": command, "seeds": [seeds[0], seeds[-1]], "sweep": table}
         save_checkpoint(args.checkpoint, model, kept)
         print(f"stored action_gain={best:g} in {args.checkpoint}")
+
+
+COMMANDS = {"generate": _generate, "train": _train, "dagger": _dagger, "gain": _choose_gain}
 
 
 if __name__ == "__main__":

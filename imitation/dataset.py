@@ -26,18 +26,32 @@ Episode e of the dataset uses seed ``first_seed + e``; shard k holds episodes
 [k·shard_size, (k+1)·shard_size). Files are written to a temporary name and renamed, so a shard
 either exists whole or not at all; the manifest is rewritten (atomically) after every shard. An
 interrupted run, rerun with the same arguments, skips the shards the manifest lists and makes the
-others, so nothing is lost or duplicated. Loading checks every shard's checksum and refuses a
-damaged one with an error naming it.
+others, so nothing is lost or duplicated.
+
+Every writer of a folder (`generate`, `save_aggregate`, and `python -m imitation train/dagger` for
+the folder of their checkpoint) holds its `writer_lock` for the whole run, so a second writer is
+refused instead of mixing its files with the first one's, and the temporaries of killed writers
+are deleted when the next writer opens the folder.
+
+Loading (`load`) trusts nothing in the manifest it can check: it refuses, with a `DatasetError`
+naming the folder, shard and field, a damaged shard (checksum), a shard file named outside the
+folder, arrays whose shapes disagree with the manifest's config (``n_robots``, ``max_cycles``) or
+episode counts, a manifest whose episode total disagrees with its shards or with the episodes it
+was asked for (an unfinished generation), the same folder given twice, folders with different
+configs, and seeds in more than one shard (an episode must not be both trained and validated on).
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
+import re
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -49,10 +63,46 @@ from coverage_env.sim import CoverageSim, area_offsets
 
 MANIFEST = "manifest.json"
 ARRAYS = ("features", "adjacency", "positions", "actions", "seeds")
+LOCK = ".lock"
+TEMPORARY = re.compile(r".+\.tmp-\d+")
+"""Names of the temporaries writers rename into place (``<name>.tmp-<pid>``)."""
 
 
 class DatasetError(ValueError):
     """A dataset folder is inconsistent, damaged or made with other settings."""
+
+
+class FolderInUse(RuntimeError):
+    """Another writer holds a folder's `writer_lock`."""
+
+
+@contextmanager
+def writer_lock(folder: Path | str) -> Iterator[Path]:
+    """Make `folder` (with its parents) and hold its exclusive writer lock for the block.
+
+    The lock is an `fcntl.flock` on ``folder/.lock``, which records the holder's pid; the OS drops
+    it when the holder exits, killed or not, so it never outlives a crash. Once it holds the lock,
+    the writer deletes the temporaries (`TEMPORARY`) in `folder`: every writer takes the lock, so
+    they are leftovers of killed ones. Another holder, in this process (flock locks belong to the
+    open file) or another, makes it raise `FolderInUse` naming the folder and that holder's pid.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise FolderInUse(f"{folder} is in use: another writer (pid {holder}) holds its lock {folder / LOCK}; "
+                              "wait for it to finish or choose another output folder") from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        for stale in folder.iterdir():
+            if TEMPORARY.fullmatch(stale.name) and stale.is_file():
+                stale.unlink()
+        yield folder
 
 
 @dataclass(frozen=True)
@@ -160,7 +210,8 @@ def generate(
     use_ray: bool = False,
     progress: bool = True,
 ) -> dict:
-    """Generate (or finish) an expert dataset in `folder`; returns the manifest.
+    """Generate (or finish) an expert dataset in `folder`, holding its `writer_lock`; returns the
+    manifest.
 
     Args:
         expert: keyword arguments of `ExpertPolicy` (default: its defaults).
@@ -169,31 +220,32 @@ def generate(
             None starts a local Ray instance). The data is identical to the local backend's.
     """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     expert = dict(expert or {})
     specs = shard_specs(n_episodes, shard_size, first_seed)
-    manifest = _open_manifest(folder, config, shard_size, first_seed, expert, n_episodes)
-    done = {int(k) for k, entry in manifest["shards"].items() if entry.get("seeds") == _seed_range(specs, int(k))}
-    todo = [spec for spec in specs if spec.index not in done]
-    bar = tqdm(total=n_episodes, initial=n_episodes - sum(len(s.seeds) for s in todo), desc="expert episodes",
-               unit="ep", disable=not progress)
+    with writer_lock(folder):
+        manifest = _open_manifest(folder, config, shard_size, first_seed, expert, n_episodes)
+        done = {int(k) for k, entry in manifest["shards"].items() if entry.get("seeds") == _seed_range(specs, int(k))}
+        todo = [spec for spec in specs if spec.index not in done]
+        bar = tqdm(total=n_episodes, initial=n_episodes - sum(len(s.seeds) for s in todo), desc="expert episodes",
+                   unit="ep", disable=not progress)
 
-    def record(index: int, digest: str) -> None:
-        spec = specs[index]
-        manifest["shards"][str(index)] = {
-            "file": spec.filename, "episodes": len(spec.seeds), "seeds": _seed_range(specs, index), "sha256": digest,
-        }
-        manifest["episodes"] = sum(entry["episodes"] for entry in manifest["shards"].values())
-        write_json_atomic(folder / MANIFEST, manifest)
-        bar.update(len(spec.seeds))
+        def record(index: int, digest: str) -> None:
+            spec = specs[index]
+            manifest["shards"][str(index)] = {
+                "file": spec.filename, "episodes": len(spec.seeds), "seeds": _seed_range(specs, index),
+                "sha256": digest,
+            }
+            manifest["episodes"] = sum(entry["episodes"] for entry in manifest["shards"].values())
+            write_json_atomic(folder / MANIFEST, manifest)
+            bar.update(len(spec.seeds))
 
-    jobs = [(str(folder), config.to_json(), spec, expert) for spec in todo]
-    if use_ray or ray_address is not None:
-        _run_on_ray(jobs, ray_address, record)
-    else:
-        _run_locally(jobs, workers, record)
-    bar.close()
-    return manifest
+        jobs = [(str(folder), config.to_json(), spec, expert) for spec in todo]
+        if use_ray or ray_address is not None:
+            _run_on_ray(jobs, ray_address, record)
+        else:
+            _run_locally(jobs, workers, record)
+        bar.close()
+        return manifest
 
 
 def _seed_range(specs: list[ShardSpec], index: int) -> list[int] | None:
@@ -247,6 +299,8 @@ def _run_on_ray(jobs: list[tuple], address: str | None, record: Callable[[int, s
 def _open_manifest(
     folder: Path, config: CoverageConfig, shard_size: int, first_seed: int, expert: dict, n_episodes: int
 ) -> dict:
+    """The manifest of a generation in `folder`: the existing one (same settings required), less the
+    shards whose files are missing or damaged, or a new one; written back before returning."""
     settings = {
         "config": config.to_json(),
         "shard_size": shard_size,
@@ -255,7 +309,7 @@ def _open_manifest(
     }
     path = folder / MANIFEST
     if path.exists():
-        manifest = json.loads(path.read_text())
+        manifest = read_manifest(folder)
         for key, value in settings.items():
             if manifest.get(key) != json.loads(json.dumps(value)):
                 raise DatasetError(f"{path}: existing dataset has {key}={manifest.get(key)!r}, asked for {value!r}")
@@ -263,6 +317,7 @@ def _open_manifest(
             shard = folder / entry["file"]
             if not shard.exists() or sha256(shard) != entry["sha256"]:
                 del manifest["shards"][index]
+        manifest["episodes"] = sum(entry["episodes"] for entry in manifest["shards"].values())
     else:
         manifest = {**settings, "shards": {}, "episodes": 0, "version": coverage_env.__version__}
     manifest["requested_episodes"] = max(n_episodes, manifest.get("requested_episodes", 0))
@@ -271,32 +326,149 @@ def _open_manifest(
     return manifest
 
 
+def read_manifest(folder: Path | str) -> dict:
+    """The manifest of dataset folder `folder`, checked field by field: a valid ``config``, whole
+    ``episodes`` and ``requested_episodes``, and shard entries each naming its own file inside the
+    folder (``shard-<index>.npz``), a count of episodes >= 1, a seed range [first, stop) that can
+    hold them and a sha256. Raises `DatasetError` naming the folder and field otherwise."""
+    folder = Path(folder)
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise DatasetError(f"{folder} has no {MANIFEST}: not a dataset folder")
+    try:
+        manifest = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as error:
+        raise DatasetError(f"{path} is not valid JSON: {error}") from None
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path} holds a {type(manifest).__name__}, not a manifest object")
+    for key, kind in (("config", dict), ("shards", dict), ("episodes", int), ("requested_episodes", int)):
+        if not isinstance(manifest.get(key), kind) or isinstance(manifest.get(key), bool):
+            raise DatasetError(f"{path}: field {key} is {manifest.get(key)!r}, expected a {kind.__name__}")
+    try:
+        CoverageConfig.from_json(manifest["config"])
+    except (ValueError, TypeError) as error:
+        raise DatasetError(f"{path}: field config is not a valid CoverageConfig: {error}") from None
+    for index, entry in manifest["shards"].items():
+        _check_shard_entry(path, index, entry)
+    return manifest
+
+
+def _check_shard_entry(path: Path, index: str, entry: Any) -> None:
+    where = f"{path}: shard {index!r}"
+    if not index.isdigit() or not isinstance(entry, dict):
+        raise DatasetError(f"{where} is not a numbered shard entry")
+    expected = ShardSpec(int(index), ()).filename
+    if entry.get("file") != expected:
+        raise DatasetError(f"{where} names file {entry.get('file')!r}; it must be {expected!r} in {path.parent}")
+    episodes, seeds = entry.get("episodes"), entry.get("seeds")
+    if not _is_int(episodes) or episodes < 1:
+        raise DatasetError(f"{where}: field episodes is {episodes!r}, expected an integer >= 1")
+    if not (isinstance(seeds, list) and len(seeds) == 2 and all(map(_is_int, seeds))
+            and seeds[1] - seeds[0] >= episodes):
+        raise DatasetError(f"{where}: field seeds is {seeds!r}, expected [first, stop) holding its {episodes} episodes")
+    if not isinstance(entry.get("sha256"), str):
+        raise DatasetError(f"{where}: field sha256 is {entry.get('sha256')!r}, expected a hex digest")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def read_manifests(folders: Path | str | Iterable[Path | str]) -> list[dict]:
+    """The manifests (`read_manifest`) of the dataset folders to be used together, cross-checked:
+    no folder given twice, one env config for all, and no seed in two shards of any of them.
+    Raises `DatasetError` naming the folders (and the differing config fields) otherwise."""
+    folders = _folder_list(folders)
+    if not folders:
+        raise DatasetError("no dataset folders given")
+    seen: dict[Path, Path] = {}
+    for folder in folders:
+        if folder.resolve() in seen:
+            raise DatasetError(f"dataset folder {folder} is given twice (also as {seen[folder.resolve()]}): "
+                               "its episodes would be used twice")
+        seen[folder.resolve()] = folder
+    manifests = [read_manifest(folder) for folder in folders]
+    first = manifests[0]["config"]
+    for folder, manifest in zip(folders[1:], manifests[1:]):
+        other = manifest["config"]
+        fields = [f"{key} ({first.get(key)!r} vs {other.get(key)!r})"
+                  for key in sorted(set(first) | set(other)) if first.get(key) != other.get(key)]
+        if fields:
+            raise DatasetError(f"dataset configs differ: {folders[0]} and {folder} differ in {', '.join(fields)}")
+    ranges = sorted(((*entry["seeds"], folder, index) for folder, manifest in zip(folders, manifests)
+                     for index, entry in manifest["shards"].items()), key=lambda shard: shard[:2])
+    furthest = None
+    for start, stop, folder, index in ranges:
+        if furthest is not None and start < furthest[0]:
+            raise DatasetError(f"seeds {start}..{min(stop, furthest[0]) - 1} are in shard {index} of {folder} and in "
+                               f"shard {furthest[2]} of {furthest[1]}: an episode must not be used twice (it could be "
+                               "trained and validated on); use folders generated with disjoint --first-seed ranges")
+        if furthest is None or stop > furthest[0]:
+            furthest = (stop, folder, index)
+    return manifests
+
+
+def _folder_list(folders: Path | str | Iterable[Path | str]) -> list[Path]:
+    return [Path(folders)] if isinstance(folders, (str, Path)) else [Path(folder) for folder in folders]
+
+
 def load(folders: Path | str | Iterable[Path | str]) -> dict[str, np.ndarray]:
     """All shards of one or more dataset folders, concatenated along episodes.
 
-    Raises `DatasetError` naming the file when a shard is missing or fails its checksum.
+    Checks the manifests (`read_manifests`), that each folder holds every episode its manifest
+    declares and was asked for, and every shard: its checksum, and its arrays' dtypes and shapes
+    against the manifest's config (``n_robots``, ``max_cycles``), its episode count and seed range.
+    Raises `DatasetError` naming the folder, shard and field of the first disagreement.
     """
-    if isinstance(folders, (str, Path)):
-        folders = [folders]
+    folders = _folder_list(folders)
     parts: dict[str, list[np.ndarray]] = {name: [] for name in ARRAYS}
-    for folder in map(Path, folders):
+    for folder, manifest in zip(folders, read_manifests(folders)):
         path = folder / MANIFEST
-        if not path.exists():
-            raise DatasetError(f"{folder} has no {MANIFEST}: not a dataset folder")
-        manifest = json.loads(path.read_text())
+        held = sum(entry["episodes"] for entry in manifest["shards"].values())
+        if held != manifest["episodes"]:
+            raise DatasetError(f"{path}: field episodes is {manifest['episodes']} but its shards hold {held} episodes: "
+                               "the manifest was edited or damaged")
+        if held < manifest["requested_episodes"]:
+            raise DatasetError(f"{folder} holds {held} of the {manifest['requested_episodes']} episodes of its "
+                               "requested_episodes: its generation did not finish; rerun it with the same arguments")
+        config = CoverageConfig.from_json(manifest["config"])
         for index in sorted(manifest["shards"], key=int):
-            entry = manifest["shards"][index]
-            shard = folder / entry["file"]
-            if not shard.exists():
-                raise DatasetError(f"{shard} is listed in the manifest but missing")
-            if sha256(shard) != entry["sha256"]:
-                raise DatasetError(f"{shard} is damaged: its sha256 does not match the manifest; delete it and rerun generation")
-            with np.load(shard, allow_pickle=False) as data:
-                for name in ARRAYS:
-                    parts[name].append(data[name])
+            arrays = _read_shard(folder, manifest["shards"][index], config)
+            for name in ARRAYS:
+                parts[name].append(arrays[name])
     if not parts["seeds"]:
         raise DatasetError(f"no finished shards in {list(map(str, folders))}")
     return {name: np.concatenate(arrays) for name, arrays in parts.items()}
+
+
+def _read_shard(folder: Path, entry: dict, config: CoverageConfig) -> dict[str, np.ndarray]:
+    """The arrays of the shard `entry` describes, checked against it and `config`."""
+    shard = folder / entry["file"]
+    if not shard.exists():
+        raise DatasetError(f"{shard} is listed in the manifest but missing")
+    if sha256(shard) != entry["sha256"]:
+        raise DatasetError(f"{shard} is damaged: its sha256 does not match the manifest; "
+                           "delete it and rerun generation")
+    e, t, n = entry["episodes"], config.max_cycles, config.n_robots
+    expected = {"features": ((e, t, n, 3), np.float32), "adjacency": ((e, t, n, n), np.bool_),
+                "positions": ((e, t, n, 2), np.float32), "actions": ((e, t, n, 2), np.float32),
+                "seeds": ((e,), np.int64)}
+    with np.load(shard, allow_pickle=False) as data:
+        missing = sorted(set(ARRAYS) - set(data.files))
+        if missing:
+            raise DatasetError(f"{shard} lacks the arrays {missing}")
+        arrays = {name: data[name] for name in ARRAYS}
+    for name, (shape, dtype) in expected.items():
+        if arrays[name].shape != shape or arrays[name].dtype != dtype:
+            raise DatasetError(f"{shard}: array {name} is {arrays[name].dtype} {arrays[name].shape}, expected "
+                               f"{np.dtype(dtype)} {shape} from the manifest's episodes={e}, config.max_cycles={t}, "
+                               f"config.n_robots={n}")
+    start, stop = entry["seeds"]
+    seeds = arrays["seeds"]
+    if len(np.unique(seeds)) != e or seeds.min() < start or seeds.max() >= stop:
+        raise DatasetError(f"{shard}: its seeds {seeds.min()}..{seeds.max()} ({len(np.unique(seeds))} distinct) "
+                           f"are not {e} distinct seeds in the manifest's seeds range [{start}, {stop})")
+    return arrays
 
 
 def with_area_offsets(data: dict[str, np.ndarray], config: CoverageConfig) -> dict[str, np.ndarray]:
@@ -308,17 +480,18 @@ def with_area_offsets(data: dict[str, np.ndarray], config: CoverageConfig) -> di
 
 
 def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: CoverageConfig, note: dict) -> dict:
-    """Write already-collected episodes (e.g. one DAgger round) as a one-shard dataset."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    """Write already-collected episodes (e.g. one DAgger round) as a one-shard dataset, holding the
+    folder's `writer_lock`."""
     spec = ShardSpec(0, tuple(int(s) for s in arrays["seeds"]))
-    digest = write_shard(folder, spec, arrays)
     seeds = [int(arrays["seeds"].min()), int(arrays["seeds"].max()) + 1]
-    manifest = {
-        "config": config.to_json(), "shard_size": len(spec.seeds), "first_seed": int(spec.seeds[0]),
-        "expert": note, "shards": {"0": {"file": spec.filename, "episodes": len(spec.seeds), "seeds": seeds, "sha256": digest}},
-        "episodes": len(spec.seeds), "requested_episodes": len(spec.seeds), "arrays": list(ARRAYS),
-        "version": coverage_env.__version__,
-    }
-    write_json_atomic(folder / MANIFEST, manifest)
+    with writer_lock(folder) as folder:
+        digest = write_shard(folder, spec, arrays)
+        manifest = {
+            "config": config.to_json(), "shard_size": len(spec.seeds), "first_seed": int(spec.seeds[0]),
+            "expert": note,
+            "shards": {"0": {"file": spec.filename, "episodes": len(spec.seeds), "seeds": seeds, "sha256": digest}},
+            "episodes": len(spec.seeds), "requested_episodes": len(spec.seeds), "arrays": list(ARRAYS),
+            "version": coverage_env.__version__,
+        }
+        write_json_atomic(folder / MANIFEST, manifest)
     return manifest

@@ -5,6 +5,10 @@ E ||u^G(x; G) - u^E||² (Adam, lr 1e-4 by default as in the paper), holds out wh
 validation, keeps the best-validation weights, logs every epoch to CSV (and TensorBoard if asked)
 and is seeded. `dagger` goes beyond the paper: it rolls out the current GNN, relabels the visited
 states with the expert, aggregates them with the data so far and retrains.
+
+Training data with NaN or inf features, positions or labels raises `ValueError` before training;
+a NaN or inf training loss, weight or validation loss stops training with `TrainingDiverged`
+(a `RuntimeError`), so no diverged model is returned.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from coverage_env.config import CoverageConfig
+from coverage_env.config import CoverageConfig, is_int, is_real
 from coverage_env.sim import CoverageSim
 from imitation.dataset import rollout, save_aggregate, with_area_offsets
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
@@ -30,6 +34,10 @@ from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
 SCHEDULES = ("constant", "cosine")
 # Samples whose shift operators are computed at once (bounds the float64 temporaries).
 _SHIFT_CHUNK = 65536
+
+
+class TrainingDiverged(RuntimeError):
+    """Training produced a NaN or inf loss or weight; the message names the epoch (and step)."""
 
 
 @dataclass
@@ -58,7 +66,10 @@ class TrainConfig:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"TrainConfig.schedule={self.schedule!r}: must be one of {SCHEDULES}")
         for name, valid, rule in (("epochs", self.epochs >= 1, ">= 1"), ("batch_size", self.batch_size >= 1, ">= 1"),
-                                  ("lr", self.lr > 0, "> 0"), ("val_fraction", 0 <= self.val_fraction < 1, "in [0, 1)")):
+                                  ("lr", is_real(self.lr) and 0 < self.lr < math.inf, "a finite number > 0"),
+                                  ("weight_decay", is_real(self.weight_decay) and 0 <= self.weight_decay < math.inf,
+                                   "a finite number >= 0"),
+                                  ("val_fraction", 0 <= self.val_fraction < 1, "in [0, 1)")):
             if not valid:
                 raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r}: must be {rule}")
 
@@ -88,14 +99,19 @@ def tensors(
     """Flatten episodes x steps into samples: features, shift operators, labels, episode ids.
 
     With `area_offsets` the features are [p - c, m, p - g], and `data` must hold
-    ``"area_offsets"`` (`imitation.dataset.with_area_offsets`).
+    ``"area_offsets"`` (`imitation.dataset.with_area_offsets`). NaN or inf values in the arrays
+    used raise `ValueError` naming the array and how many there are.
     """
     e, t, n = data["features"].shape[:3]
     features = data["features"]
+    if area_offsets and "area_offsets" not in data:
+        raise ValueError("this GNN takes area offsets, but the data has none: add them with "
+                         "imitation.dataset.with_area_offsets(data, env_config)")
+    for name in ("features", "positions", "actions", *(("area_offsets",) if area_offsets else ())):
+        bad = int(np.count_nonzero(~np.isfinite(data[name])))
+        if bad:
+            raise ValueError(f"training data: {bad} of the {data[name].size} values of {name!r} are NaN or inf")
     if area_offsets:
-        if "area_offsets" not in data:
-            raise ValueError("this GNN takes area offsets, but the data has none: add them with "
-                             "imitation.dataset.with_area_offsets(data, env_config)")
         features = np.concatenate([features, data["area_offsets"]], axis=-1)
     features = torch.from_numpy(features.reshape(e * t, n, features.shape[-1]).astype(np.float32))
     adjacency = data["adjacency"].reshape(e * t, n, n)
@@ -118,7 +134,11 @@ def train_bc(
     tensorboard: Path | None = None,
     progress: bool = True,
 ) -> TrainResult:
-    """Fit a GNN (a new one of `architecture`, or continue `model`) to the expert labels in `data`."""
+    """Fit a GNN (a new one of `architecture`, or continue `model`) to the expert labels in `data`.
+
+    Raises `TrainingDiverged` as soon as a training loss, the weights after a step, or a
+    validation loss is NaN or inf.
+    """
     config = config or TrainConfig()
     if config.threads:
         torch.set_num_threads(config.threads)
@@ -126,13 +146,7 @@ def train_bc(
     generator = torch.Generator().manual_seed(config.seed)
     model = model if model is not None else CoverageGNN(architecture or GNNConfig())
     features, shift, labels, episodes = tensors(data, model.config.edge_scale, model.config.area_offsets)
-    n_episodes = int(episodes.max()) + 1
-    order = np.random.default_rng(config.seed).permutation(n_episodes)
-    n_val = int(round(config.val_fraction * n_episodes)) if n_episodes > 1 else 0
-    n_val = min(max(n_val, 1 if config.val_fraction > 0 and n_episodes > 1 else 0), n_episodes - 1)
-    val_mask = np.isin(episodes, order[:n_val])
-    train_index = torch.from_numpy(np.flatnonzero(~val_mask))
-    val_index = torch.from_numpy(np.flatnonzero(val_mask))
+    train_index, val_index = _split(episodes, config)
     optimizer = _adam(model, config)
     steps_per_epoch = math.ceil(len(train_index) / config.batch_size)
     scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps_per_epoch)
@@ -148,18 +162,27 @@ def train_bc(
         model.train()
         permutation = train_index[torch.randperm(len(train_index), generator=generator)]
         total = 0.0
-        for begin in range(0, len(permutation), config.batch_size):
+        for step, begin in enumerate(range(0, len(permutation), config.batch_size)):
             batch = permutation[begin : begin + config.batch_size]
             loss = _mse(model, features[batch], shift[batch], labels[batch])
+            loss_value = float(loss.detach())
+            if not math.isfinite(loss_value):
+                raise TrainingDiverged(f"training diverged at epoch {epoch}, step {step}: the training loss is {loss_value}")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            nonfinite = _nonfinite_parameters(model)
+            if nonfinite:
+                raise TrainingDiverged(f"training diverged at epoch {epoch}, step {step}: the step made weights "
+                                       f"NaN or inf: {', '.join(nonfinite)}")
             if scheduler is not None:
                 scheduler.step()
-            total += float(loss.detach()) * len(batch)
+            total += loss_value * len(batch)
         train_loss = total / max(len(permutation), 1)
         seconds = time.perf_counter() - tick
         val_loss = evaluate_loss(model, features, shift, labels, val_index) if len(val_index) else train_loss
+        if not math.isfinite(val_loss):
+            raise TrainingDiverged(f"training diverged at epoch {epoch}: the validation loss is {val_loss}")
         row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "seconds": seconds,
                "samples_per_s": len(permutation) / seconds, "lr": optimizer.param_groups[0]["lr"]}
         history.append(row)
@@ -176,6 +199,31 @@ def train_bc(
         writer.close()
     model.eval()
     return TrainResult(model, best["loss"], best["epoch"], history, time.perf_counter() - start, len(train_index))
+
+
+def _split(episodes: np.ndarray, config: TrainConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """(training, validation) sample indices: a seeded `config.val_fraction` of the episodes (at
+    least one when the fraction is > 0, none when there is a single episode) is held out."""
+    n_episodes = int(episodes.max()) + 1
+    order = np.random.default_rng(config.seed).permutation(n_episodes)
+    n_val = int(round(config.val_fraction * n_episodes)) if n_episodes > 1 else 0
+    n_val = min(max(n_val, 1 if config.val_fraction > 0 and n_episodes > 1 else 0), n_episodes - 1)
+    val_mask = np.isin(episodes, order[:n_val])
+    return torch.from_numpy(np.flatnonzero(~val_mask)), torch.from_numpy(np.flatnonzero(val_mask))
+
+
+def _nonfinite_parameters(model: CoverageGNN) -> list[str]:
+    """``"name (count values)"`` for every parameter of `model` holding NaN or inf."""
+    return [f"{name} ({int((~torch.isfinite(p)).sum())} values)"
+            for name, p in model.named_parameters() if not bool(torch.isfinite(p).all())]
+
+
+def validation_loss(model: CoverageGNN, data: dict[str, np.ndarray], config: TrainConfig) -> float:
+    """Mean squared error of `model` on the episodes of `data` that `train_bc` with `config` holds
+    out for validation (all of `data` when it holds out none, as `train_bc` does)."""
+    features, shift, labels, episodes = tensors(data, model.config.edge_scale, model.config.area_offsets)
+    train_index, val_index = _split(episodes, config)
+    return evaluate_loss(model, features, shift, labels, val_index if len(val_index) else train_index)
 
 
 def _adam(model: CoverageGNN, config: TrainConfig) -> torch.optim.Adam:
@@ -226,23 +274,29 @@ def dagger(
     beta^(i+1), else by the GNN (beta = 0: the GNN alone). With `validation_seeds`, every round's
     model and the initial one (recorded as round -1) are scored by their mean final J on those
     episodes (keep them apart from training and test seeds) and the best is returned; otherwise
-    the last round's. Round i's training is logged to ``<log_csv stem>-round-<i>.csv`` and
-    ``<tensorboard>/round-<i>`` when those are given. The GNN drives and is scored with
-    `action_gain` (see `policies.gnn.GNNPolicy`).
+    the last round's; when that is the initial model, its result's ``best_val_loss`` is its
+    `validation_loss` on `base_data` and ``best_epoch`` is -1. Round i's training is logged to
+    ``<log_csv stem>-round-<i>.csv`` and ``<tensorboard>/round-<i>`` when those are given. The
+    GNN drives and is scored with `action_gain` (see `policies.gnn.GNNPolicy`). `rounds` and
+    `episodes_per_round` must be integers >= 1; a round whose training diverges raises
+    `TrainingDiverged` naming the round.
     """
     from policies import ExpertPolicy
 
+    for name, value in (("rounds", rounds), ("episodes_per_round", episodes_per_round)):
+        if not (is_int(value) and value >= 1):
+            raise ValueError(f"dagger: {name}={value!r}: must be an integer >= 1")
+    train_config = train_config or TrainConfig()
     if model.config.area_offsets and "area_offsets" not in base_data:
         base_data = with_area_offsets(base_data, env_config)
     aggregate = {name: [array] for name, array in base_data.items()}
     record = []
-    result = TrainResult(model, math.nan, -1)
 
     def validation_reward(candidate: CoverageGNN) -> float:
         return final_reward(GNNPolicy(candidate, action_gain=action_gain), env_config, validation_seeds)
 
     best_reward = validation_reward(model) if validation_seeds else -math.inf
-    best = (copy.deepcopy(model), result)
+    best: tuple[CoverageGNN, TrainResult | None] = (copy.deepcopy(model), None)
     if validation_seeds:
         record.append({"round": -1, "episodes": len(base_data["seeds"]), "validation_final_reward": best_reward})
     for round_index in range(rounds):
@@ -261,8 +315,11 @@ def dagger(
         tag = f"round-{round_index:02d}"
         round_csv = None if log_csv is None else Path(log_csv).with_name(f"{Path(log_csv).stem}-{tag}.csv")
         round_board = None if tensorboard is None else Path(tensorboard) / tag
-        result = train_bc(merged, config=train_config, model=model, log_csv=round_csv, tensorboard=round_board,
-                          progress=progress)
+        try:
+            result = train_bc(merged, config=train_config, model=model, log_csv=round_csv, tensorboard=round_board,
+                              progress=progress)
+        except TrainingDiverged as error:
+            raise TrainingDiverged(f"DAgger round {round_index}: {error}") from error
         model = result.model
         entry = {"round": round_index, "episodes": len(merged["seeds"]), "expert_share": share, **result.summary()}
         if validation_seeds:
@@ -273,6 +330,8 @@ def dagger(
             best = (model, result)
         record.append(entry)
     best_model, best_result = best
+    if best_result is None:
+        best_result = TrainResult(best_model, validation_loss(best_model, base_data, train_config), -1)
     best_result.model = best_model
     return best_result, record
 

@@ -20,6 +20,14 @@ Beyond the paper, ``GNNConfig(area_offsets=True)`` appends p_i - g_i to the inpu
 g - p points to the robot's free space (away from its neighbours and the walls), which [p - c, m]
 cannot tell wherever the robot senses no density (there c = p and m = 0).
 
+`GNNPolicy` computes its actions in float64 with every product taken graph by graph
+(``CoverageGNN.forward(..., per_graph=True)``), on a float64 copy of the weights it keeps. A
+robot's action then depends on its own graph's state only: not on how many graphs are batched with
+it (`act_batch` over 1 or 100 environments), nor on torch's thread count, and the PettingZoo path
+(`act`) and the batched path (`act_batch`) give bit-identical actions for the same state. Training
+(`imitation.train`) uses the default float32 forward, whose fused products over the flattened
+batch are faster.
+
 Public API
 ==========
 =============================================  ====================================================
@@ -51,10 +59,20 @@ metadata always has ``"format"`` (`CHECKPOINT_FORMAT`), ``"architecture"`` (`GNN
 ``"env_config"`` — a `CoverageConfig` is stored via its ``to_json`` — and data/training summaries).
 `save_checkpoint` also writes a human-readable copy of the metadata next to it (``<stem>.json``);
 that sidecar is informational only, `load_checkpoint` reads the ``.pt`` alone.
+
+The metadata also holds ``"weights_sha256"``: a sha256 over every tensor's name, dtype, shape and
+bytes, in sorted name order. `save_checkpoint` refuses a model with NaN or inf weights;
+`load_checkpoint` refuses (`ValueError`, naming the file) a file torch cannot read, metadata that
+is not a JSON object with the keys above of the right types, weights that do not match the
+checksum (a corrupted file) and non-finite weights. A checkpoint without a checksum is refused
+too; to re-save one, load ``blob = torch.load(path, weights_only=True)``, put
+``blob["state_dict"]`` into a ``CoverageGNN(GNNConfig.from_dict(metadata["architecture"]))`` and
+`save_checkpoint` it with the metadata minus `RESERVED_METADATA`.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -64,11 +82,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from torch import nn
 
 from coverage_env.config import is_int, is_real
+from coverage_env.extras import require
 from policies.base import features_of, limit_speed
+
+torch = require("torch")
+nn = torch.nn
 
 __all__ = [
     "ACTIVATIONS",
@@ -93,7 +113,7 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 CHECKPOINT_FORMAT = "coverage_env.gnn/1"
 
 #: Metadata keys `save_checkpoint` writes itself (a caller's metadata must not hold them).
-RESERVED_METADATA = frozenset({"format", "architecture", "coverage_env_version", "torch_version"})
+RESERVED_METADATA = frozenset({"format", "architecture", "coverage_env_version", "torch_version", "weights_sha256"})
 
 #: Pointwise nonlinearities σ selectable by name.
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
@@ -269,25 +289,33 @@ class GraphFilter(nn.Module):
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
 
-    def forward(self, z: torch.Tensor, shift: torch.Tensor | None) -> torch.Tensor:
-        """z (B, N, in), shift (B, N, N) or None (= no edges) -> (B, N, out)."""
+    def forward(self, z: torch.Tensor, shift: torch.Tensor | None, per_graph: bool = False) -> torch.Tensor:
+        """z (B, N, in), shift (B, N, N) or None (= no edges) -> (B, N, out); `per_graph` as for
+        `_affine`."""
         if shift is None:  # S = 0: every higher-order term vanishes
-            return _affine(z, self.weight[0], self.bias)
+            return _affine(z, self.weight[0], self.bias, per_graph)
         terms = [z]
         for _ in range(self.k_hops):
-            terms.append(shift @ terms[-1])  # S^k z by repeated products
+            terms.append(torch.bmm(shift, terms[-1]))  # S^k z by repeated products, graph by graph
         # [z, Sz, ..., S^K z] @ [H_0; H_1; ...; H_K]: one matrix product for all taps.
         stacked = torch.cat(terms, dim=-1)
-        return _affine(stacked, self.weight.reshape(-1, self.out_features), self.bias)
+        return _affine(stacked, self.weight.reshape(-1, self.out_features), self.bias, per_graph)
 
     def extra_repr(self) -> str:
         return f"in={self.in_features}, out={self.out_features}, K={self.k_hops}"
 
 
-def _affine(z: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """z @ weight + bias over the last axis, as one fused matrix product on the flattened rows.
-    On a CPU that is a third faster than the batched product followed by the addition (the second
-    layer of a 1024-graph batch: 1.3 against 2.0 ms), about 5 % of a training step."""
+def _affine(z: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, per_graph: bool = False) -> torch.Tensor:
+    """z (B, N, in) @ weight (in, out) + bias over the last axis.
+
+    By default one fused matrix product on the flattened B·N rows: on a CPU a third faster than the
+    batched product followed by the addition (the second layer of a 1024-graph batch: 1.3 against
+    2.0 ms), about 5 % of a training step. Its rounding may depend on B (the BLAS picks its kernel
+    by the number of rows). With `per_graph`, B products of one graph's N rows each (`torch.bmm`)
+    and then the addition: every graph is computed with the same shapes whatever B is.
+    """
+    if per_graph:
+        return torch.bmm(z, weight.expand(z.shape[0], *weight.shape)) + bias
     flat = torch.addmm(bias, z.reshape(-1, z.shape[-1]), weight)
     return flat.reshape(*z.shape[:-1], weight.shape[-1])
 
@@ -303,7 +331,9 @@ class CoverageGNN(nn.Module):
     `forward(x, shift)`: x (B, N, F) raw features [p - c, m], F = ``config.n_features`` (and p - g
     with ``config.area_offsets``; the scaling of `config` is applied inside), shift (B, N, N) from
     `shift_operator` with C = ``config.edge_scale``; unbatched (N, F) and (N, N) inputs give (N, 2). Returns the actions (B, N, 2), unclipped (the env clips them to
-    ``max_speed``).
+    ``max_speed``). ``per_graph=True`` takes every product graph by graph (see `_affine`), so that
+    a graph's outputs do not depend on B; in float64 they are then also independent of torch's
+    thread count (what `GNNPolicy` uses); the default fused products are faster for training.
     """
 
     def __init__(self, config: GNNConfig | None = None, communication: bool = True) -> None:
@@ -322,7 +352,9 @@ class CoverageGNN(nn.Module):
         scale = torch.tensor([cfg.offset_scale, cfg.offset_scale, cfg.mass_scale] + [cfg.offset_scale] * 2 * cfg.area_offsets)
         self.register_buffer("feature_scale", scale, persistent=False)
 
-    def forward(self, x: torch.Tensor, shift: torch.Tensor, communication: bool | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, shift: torch.Tensor, communication: bool | None = None, per_graph: bool = False
+    ) -> torch.Tensor:
         unbatched = x.dim() == 2
         if unbatched:
             x, shift = x.unsqueeze(0), shift.unsqueeze(0)
@@ -335,8 +367,12 @@ class CoverageGNN(nn.Module):
         shift = shift.to(x.dtype) if communicate else None
         z = x * self.feature_scale.to(x.dtype)
         for graph_filter in self.filters:
-            z = self.sigma(graph_filter(z, shift))
-        out = self.decoder(z)
+            z = self.sigma(graph_filter(z, shift, per_graph))
+        if per_graph:
+            hidden, sigma, output = self.decoder
+            out = _affine(sigma(_affine(z, hidden.weight.T, hidden.bias, True)), output.weight.T, output.bias, True)
+        else:
+            out = self.decoder(z)
         return out.squeeze(0) if unbatched else out
 
     def shift_operator(self, adjacency: Any, positions: Any) -> torch.Tensor:
@@ -376,6 +412,11 @@ class GNNPolicy:
     `from_checkpoint`/`pretrained` adopt it unless given one. `communication` (default True)
     governs every call and overrides the model's own flag; None adopts ``model.communication``.
     After `from_checkpoint`/`pretrained`, `metadata` holds the checkpoint's metadata.
+
+    The network runs in float64, graph by graph (``per_graph=True``), on a float64 copy of the
+    model's weights that the policy makes at its first action and remakes whenever a parameter of
+    `model` has changed since (e.g. a training step): a state gets the same actions in `act` and
+    `act_batch`, whatever the batch size and torch's thread count (see the module doc).
     """
 
     def __init__(self, model: CoverageGNN, communication: bool | None = True, action_gain: float = 1.0) -> None:
@@ -390,6 +431,7 @@ class GNNPolicy:
         self.max_speed = math.inf
         self.metadata: dict[str, Any] | None = None
         self._env: Any = None
+        self._float64: tuple[tuple, CoverageGNN] | None = None  # (weights' identity, float64 copy)
 
     # -- construction
     @classmethod
@@ -465,7 +507,7 @@ class GNNPolicy:
             keep = [k for k, name in enumerate(names) if name in observations]  # messages only from live robots
             neighbours[i] = [index[names[k]] for k in keep]
             displacements[i] = disp[keep]
-        shift = shift_operator_from_neighbours(neighbours, displacements, self.model.config.edge_scale)
+        shift = shift_operator_from_neighbours(neighbours, displacements, self.model.config.edge_scale, torch.float64)
         actions = self._run(features[None], shift[None])[0]
         return {agent: actions[index[agent]].copy() for agent in agents}
 
@@ -482,19 +524,29 @@ class GNNPolicy:
             raise ValueError("act_batch needs (features, adjacency, positions), or a CoverageSim alone")
         features = torch.as_tensor(features)
         unbatched = features.dim() == 2
-        shift = shift_operator(adjacency, positions, self.model.config.edge_scale)
+        shift = shift_operator(adjacency, positions, self.model.config.edge_scale, torch.float64)
         if unbatched:
             features, shift = features[None], shift[None]
         actions = self._run(features, shift)
         return actions[0] if unbatched else actions
 
     def _run(self, features: Any, shift: torch.Tensor) -> np.ndarray:
-        param = next(self.model.parameters())
-        x = torch.as_tensor(features).to(param.device, param.dtype)
+        """Speed-limited actions (B, N, 2) for features (B, N, F) and float64 S (B, N, N)."""
+        model = self._float64_model()
+        device = next(model.parameters()).device
+        x = torch.as_tensor(features).to(device, torch.float64)
         with torch.no_grad():
-            out = self.model(x, shift.to(param.device, param.dtype), communication=self.communication)
-        out = out.cpu().numpy().astype(np.float64) * self.action_gain
+            out = model(x, shift.to(device, torch.float64), communication=self.communication, per_graph=True)
+        out = out.cpu().numpy() * self.action_gain
         return limit_speed(out, self.max_speed)
+
+    def _float64_model(self) -> CoverageGNN:
+        """The float64 copy of `model`, remade when a parameter was replaced or changed in place
+        (its storage or its version counter differs)."""
+        identity = tuple((p.data_ptr(), p._version, p.device) for p in self.model.parameters())
+        if self._float64 is None or self._float64[0] != identity:
+            self._float64 = identity, copy.deepcopy(self.model).to(torch.float64).requires_grad_(False)
+        return self._float64[1]
 
 
 def _max_speed_of(env: Any) -> float:
@@ -534,6 +586,30 @@ def _jsonable(value: Any) -> Any:
     raise ValueError(f"metadata value of type {type(value).__name__} is not JSON-serializable: {value!r}")
 
 
+#: Metadata key of the weights' checksum (`_weights_sha256`), one of `RESERVED_METADATA`.
+_CHECKSUM_KEY = "weights_sha256"
+#: Metadata keys every checkpoint holds, with their JSON types.
+_METADATA_TYPES = {"architecture": dict, "coverage_env_version": str, "torch_version": str, _CHECKSUM_KEY: str}
+
+
+def _weights_sha256(state: Mapping[str, torch.Tensor]) -> str:
+    """Hex sha256 over every tensor's name, dtype, shape and bytes, in sorted name order."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for name in sorted(state):
+        tensor = state[name].detach().cpu().contiguous()
+        digest.update(json.dumps([name, str(tensor.dtype), list(tensor.shape)]).encode())
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
+
+
+def _nonfinite_weights(state: Mapping[str, torch.Tensor]) -> list[str]:
+    """``"name (count)"`` for every floating-point tensor of `state` that holds NaN or inf values."""
+    counts = {name: int((~torch.isfinite(t)).sum()) for name, t in state.items() if t.is_floating_point()}
+    return [f"{name} ({count} values)" for name, count in sorted(counts.items()) if count]
+
+
 def save_checkpoint(
     path: str | Path, model: CoverageGNN, metadata: Mapping[str, Any] | None = None, sidecar: bool = True
 ) -> Path:
@@ -541,9 +617,10 @@ def save_checkpoint(
 
     `metadata` is any JSON-friendly mapping (a `CoverageConfig` value is stored via ``to_json``);
     by convention ``"env_config"`` holds the env config the model was trained for, which
-    `load_checkpoint(expected_config=...)` checks. The keys ``"format"``, ``"architecture"``,
-    ``"coverage_env_version"`` and ``"torch_version"`` are written by this function. With `sidecar`,
-    a readable copy of the metadata goes to ``<path stem>.json`` (never read back).
+    `load_checkpoint(expected_config=...)` checks. The keys of `RESERVED_METADATA` (format,
+    architecture, versions, weights checksum) are written by this function. A model with NaN or
+    inf weights raises `ValueError`. With `sidecar`, a readable copy of the metadata goes to
+    ``<path stem>.json`` (never read back).
     """
     import coverage_env
 
@@ -552,15 +629,19 @@ def save_checkpoint(
     clash = sorted(RESERVED_METADATA & set(metadata or {}))
     if clash:
         raise ValueError(f"metadata keys {clash} are reserved (written by save_checkpoint)")
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    nonfinite = _nonfinite_weights(state)
+    if nonfinite:
+        raise ValueError(f"refusing to save a model with non-finite weights: {', '.join(nonfinite)}")
     meta = {
         "format": CHECKPOINT_FORMAT,
         "architecture": model.config.to_dict(),
         "coverage_env_version": coverage_env.__version__,
         "torch_version": torch.__version__,
+        _CHECKSUM_KEY: _weights_sha256(state),
         **_jsonable(dict(metadata or {})),
     }
     text = json.dumps(meta, indent=2, sort_keys=True)
-    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save({"state_dict": state, "metadata_json": text}, path)
@@ -584,14 +665,41 @@ def _config_mismatches(expected: Mapping[str, Any], stored: Mapping[str, Any]) -
     return problems
 
 
+def _read_metadata(path: Path, text: Any) -> dict[str, Any]:
+    """The metadata dict of the checkpoint `path` from its ``metadata_json``; `ValueError` unless it
+    is a JSON object of this `CHECKPOINT_FORMAT` with every key `save_checkpoint` writes."""
+    if not isinstance(text, str):
+        raise ValueError(f"{path}: 'metadata_json' must be a string, got {type(text).__name__}")
+    try:
+        metadata = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path}: 'metadata_json' is not valid JSON: {error}") from error
+    if not isinstance(metadata, dict):
+        raise ValueError(f"{path}: the metadata must be a JSON object, got {type(metadata).__name__}")
+    if metadata.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: unsupported checkpoint format {metadata.get('format')!r}; expected {CHECKPOINT_FORMAT!r}")
+    if _CHECKSUM_KEY not in metadata:
+        raise ValueError(f"{path}: the metadata has no weights checksum ({_CHECKSUM_KEY!r}); re-save the checkpoint "
+                         "as the policies.gnn docstring ('Checkpoint format') describes")
+    types = {**_METADATA_TYPES, **({"env_config": dict} if "env_config" in metadata else {})}
+    problems = [f"{key!r} missing" for key in types if key not in metadata]
+    problems += [f"{key!r} is a {type(metadata[key]).__name__}, expected a {kind.__name__}"
+                 for key, kind in types.items() if key in metadata and not isinstance(metadata[key], kind)]
+    if problems:
+        raise ValueError(f"{path}: invalid metadata: " + "; ".join(problems))
+    return metadata
+
+
 def load_checkpoint(
     path: str | Path, expected_config: Any = None, map_location: Any = "cpu"
 ) -> tuple[CoverageGNN, dict[str, Any]]:
     """Load a checkpoint of `save_checkpoint` -> (model in eval mode, metadata dict).
 
-    Uses ``torch.load(path, weights_only=True)``. Raises `ValueError` when the file is not such a
-    checkpoint, when its state_dict does not match the stored `GNNConfig` (missing/unexpected keys
-    or wrong shapes), or when `expected_config` (a `CoverageConfig` or a mapping of its fields; only
+    Uses ``torch.load(path, weights_only=True)``. Raises `ValueError` naming `path` when the file
+    is not such a checkpoint (unreadable, or its metadata is not a JSON object with the keys and
+    types `save_checkpoint` writes), when its weights do not match the stored checksum or hold NaN
+    or inf, when its state_dict does not match the stored `GNNConfig` (missing/unexpected keys or
+    wrong shapes), or when `expected_config` (a `CoverageConfig` or a mapping of its fields; only
     the fields given are compared) disagrees with the stored ``"env_config"``.
     """
     path = Path(path)
@@ -603,12 +711,21 @@ def load_checkpoint(
         raise ValueError(f"{path} is not a loadable GNN checkpoint: {error}") from error
     if not isinstance(blob, dict) or "state_dict" not in blob or "metadata_json" not in blob:
         raise ValueError(f"{path} is not a GNN checkpoint (expected keys 'state_dict' and 'metadata_json')")
-    metadata = json.loads(blob["metadata_json"])
-    if metadata.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: unsupported checkpoint format {metadata.get('format')!r}; expected {CHECKPOINT_FORMAT!r}")
-    config = GNNConfig.from_dict(metadata["architecture"])
-    model = CoverageGNN(config)
+    metadata = _read_metadata(path, blob["metadata_json"])
     state = blob["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(k, str) and torch.is_tensor(v) for k, v in state.items()):
+        raise ValueError(f"{path}: 'state_dict' must map parameter names to tensors")
+    if _weights_sha256(state) != metadata[_CHECKSUM_KEY]:
+        raise ValueError(f"{path}: the weights do not match the checksum in the metadata ({_CHECKSUM_KEY!r}): "
+                         "the file is corrupted or was modified outside save_checkpoint")
+    nonfinite = _nonfinite_weights(state)
+    if nonfinite:
+        raise ValueError(f"{path}: non-finite weights: {', '.join(nonfinite)}")
+    try:
+        config = GNNConfig.from_dict(metadata["architecture"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{path}: invalid 'architecture' in the metadata: {error}") from error
+    model = CoverageGNN(config)
     reference = model.state_dict()
     problems = [f"missing {k} {tuple(v.shape)}" for k, v in reference.items() if k not in state]
     problems += [f"unexpected {k} {tuple(v.shape)}" for k, v in state.items() if k not in reference]

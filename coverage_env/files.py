@@ -1,0 +1,102 @@
+"""Files every command writes: atomic replacement, JSON of our values, and content hashes.
+
+A writer never leaves a half-written file under its final name: `atomic_write` writes to
+``<name>.tmp-<pid>`` beside it, syncs it and renames it into place (`TEMPORARY` matches those
+names, so a writer holding its folder's lock can remove the ones a killed run left).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import re
+from collections.abc import Callable, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, BinaryIO, Iterator
+
+import numpy as np
+
+#: Names of the temporaries `atomic_write` renames into place (``<name>.tmp-<pid>[.<suffix>]``).
+TEMPORARY = re.compile(r".+\.tmp-\d+(\.\w+)?")
+
+
+def temporary_path(path: Path, keep_suffix: bool = False) -> Path:
+    """The temporary name `atomic_write` uses for `path`; with `keep_suffix` it ends in the same
+    suffix (``model.tmp-12.pt``), for writers that pick their format from it."""
+    path = Path(path)
+    if keep_suffix:
+        return path.with_name(f"{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    return path.with_name(f"{path.name}.tmp-{os.getpid()}")
+
+
+@contextmanager
+def atomic_write(path: Path | str) -> Iterator[BinaryIO]:
+    """Open a temporary file for writing bytes; on a clean exit it is synced and renamed to `path`,
+    on an error removed."""
+    path = Path(path)
+    temporary = temporary_path(path)
+    try:
+        with open(temporary, "wb") as handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def write_json_atomic(path: Path | str, data: Any, indent: int | None = 2) -> None:
+    """Write `jsonable(data)` to `path` atomically (NaN and inf are written as strings)."""
+    with atomic_write(path) as handle:
+        handle.write((json.dumps(jsonable(data), indent=indent, allow_nan=False) + "\n").encode())
+
+
+def jsonable(value: Any) -> Any:
+    """JSON-friendly form of our values: objects with ``to_json()``, dataclasses, mappings,
+    sequences, numpy arrays and scalars, torch tensors, paths; non-finite floats as the strings
+    "inf", "-inf" and "nan". Anything else is a `TypeError` naming its type."""
+    if hasattr(value, "to_json") and callable(value.to_json):
+        return jsonable(value.to_json())
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return jsonable({field.name: getattr(value, field.name) for field in dataclasses.fields(value)})
+    if isinstance(value, Mapping):
+        return {str(key): jsonable(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(item) for item in value]
+    if isinstance(value, np.ndarray) or type(value).__module__ == "torch" and hasattr(value, "tolist"):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, Path):
+        return str(value)
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise TypeError(f"a value of type {type(value).__name__} is not JSON-serializable: {value!r}")
+
+
+def sha256_file(path: Path | str) -> str:
+    """Hex sha256 of a file's bytes."""
+    hasher = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            hasher.update(block)
+    return hasher.hexdigest()
+
+
+def sha256_json(value: Any) -> str:
+    """Hex sha256 of `jsonable(value)` written with sorted keys (a key for caches)."""
+    return hashlib.sha256(json.dumps(jsonable(value), sort_keys=True).encode()).hexdigest()
+
+
+def remove_temporaries(folder: Path | str, keep: Callable[[Path], bool] = lambda path: False) -> list[Path]:
+    """Delete the temporaries (`TEMPORARY`) a killed writer left in `folder`; returns them."""
+    removed = [path for path in Path(folder).iterdir() if TEMPORARY.fullmatch(path.name) and not keep(path)]
+    for path in removed:
+        path.unlink(missing_ok=True)
+    return removed
