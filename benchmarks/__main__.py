@@ -10,7 +10,7 @@ import argparse
 import importlib
 
 from coverage_env.cli import one_line_errors
-from imitation.dataset import FolderInUse
+from coverage_env.files import FolderInUse
 from imitation.train import TrainingDiverged
 
 COMMANDS = {

@@ -95,6 +95,8 @@ from benchmarks.models import ModelCache, ModelSpec, ResolvedModel, TrainingSize
 from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.domain import l_shaped_room
+from coverage_env.files import write_json_atomic
+from coverage_env.seeds import TEST, check_disjoint
 from policies import ExpertPolicy, LloydPolicy
 
 EXPERIMENTS = ("exp1", "exp2", "exp3", "exp4", "qualitative")
@@ -182,9 +184,7 @@ class Context:
                                   np.asarray(stored["peaks"], float))
         result = evaluate(policy, config, seeds, progress=name if self.progress else False)
         path.parent.mkdir(parents=True, exist_ok=True)
-        temporary = path.with_name(path.name + f".tmp-{os.getpid()}")
-        temporary.write_text(json.dumps({"key": key, **result.to_json()}))
-        os.replace(temporary, path)
+        write_json_atomic(path, {"key": key, **result.to_json()}, indent=None)
         return result
 
 
@@ -195,22 +195,6 @@ def _same_config(a: CoverageConfig, b: CoverageConfig) -> bool:
 def _slug(name: str) -> str:
     keep = "".join(c if c.isalnum() or c in "-_." else "_" for c in name.replace("=", ""))
     return "_".join(part for part in keep.split("_") if part)
-
-
-def _write_json(path: Path, data: Any) -> None:
-    path.write_text(json.dumps(_plain(data), indent=2, allow_nan=True) + "\n")
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 # ------------------------------------------------------------------------------------ experiments
@@ -241,7 +225,7 @@ def exp1(ctx: Context) -> dict:
         "paper": PAPER["exp1"],
         "figures": ["reward_advantage.png", "final_reward_histogram.png", "reward_vs_time.png"],
     }
-    _write_json(folder / "experiment.json", data)
+    write_json_atomic(folder / "experiment.json", data)
     return data
 
 
@@ -276,7 +260,7 @@ def exp2(ctx: Context) -> dict:
         "paper": PAPER["exp2"],
         "figures": ["communication.png", "reward_vs_time.png"],
     }
-    _write_json(folder / "experiment.json", data)
+    write_json_atomic(folder / "experiment.json", data)
     return data
 
 
@@ -346,7 +330,7 @@ def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callabl
         "paper": PAPER[name],
         "figures": ["advantage_heatmap.png"],
     }
-    _write_json(folder / "experiment.json", data)
+    write_json_atomic(folder / "experiment.json", data)
     print(f"{name}: {checks['cells_beating_lloyd']}/{n * n} cells beat Lloyd; diagonal best in "
           f"{checks['diagonal_best_in_row']}/{n} rows, {checks['diagonal_best_in_column']}/{n} columns")
     return data
@@ -393,7 +377,7 @@ def qualitative(ctx: Context) -> dict:
         "scenes": record, "models": {"GNN (K=2)": model.describe()},
         "figures": ["trajectories.png"] + [f"trajectories_{name}.png" for name, _, _ in scenes] + gifs,
     }
-    _write_json(folder / "experiment.json", data)
+    write_json_atomic(folder / "experiment.json", data)
     return data
 
 
@@ -548,7 +532,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     size.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--trials", type=positive_int, default=None,
                         help="episodes per controller and cell (default 100)")
-    parser.add_argument("--first-seed", type=nonnegative_int, default=10_000,
+    parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first,
                         help="seed of the first evaluation episode")
     parser.add_argument("--no-shipped", action="store_true",
                         help="train the N=10, r=2 models too instead of using the shipped checkpoints")
@@ -573,11 +557,8 @@ def context_from_args(args: argparse.Namespace) -> Context:
         mode = dataclasses.replace(mode, sizes=dataclasses.replace(mode.sizes, **changes))
     trials = mode.trials if args.trials is None else args.trials
     sizes = mode.sizes
-    train_seeds = range(sizes.first_seed, sizes.first_seed + sizes.episodes)
-    evaluation_seeds = range(args.first_seed, args.first_seed + max(trials, mode.candidates))
-    if train_seeds.start < evaluation_seeds.stop and evaluation_seeds.start < train_seeds.stop:
-        raise SystemExit(f"evaluation seeds {evaluation_seeds.start}..{evaluation_seeds.stop - 1} overlap the training "
-                         f"seeds {train_seeds.start}..{train_seeds.stop - 1}: choose another --first-seed")
+    check_disjoint(training=range(sizes.first_seed, sizes.first_seed + sizes.episodes),
+                   evaluation=range(args.first_seed, args.first_seed + max(trials, mode.candidates)))
     out = args.out or Path("runs/experiments-quick" if args.quick else "runs/experiments-tiny" if args.tiny
                            else "runs/experiments")
     out.mkdir(parents=True, exist_ok=True)
@@ -603,11 +584,11 @@ def run(args: argparse.Namespace) -> dict:
         outputs[name] = RUNNERS[name](ctx)
         seconds[name] = round(time.perf_counter() - tick, 1)
         record["models"] = _merge_models(record.get("models", []), ctx.models.resolved())
-        _write_json(run_path, record)
+        write_json_atomic(run_path, record)
         write_report(ctx.out)
     if args.command == "all":
         seconds["all"] = round(time.perf_counter() - total, 1)
-        _write_json(run_path, record)
+        write_json_atomic(run_path, record)
     report = write_report(ctx.out)
     print(f"wrote {report} ({', '.join(f'{k} {v:.0f} s' for k, v in seconds.items())})")
     return outputs

@@ -22,6 +22,7 @@ import numpy as np
 from benchmarks.evaluate import trajectories
 from coverage_env.cli import nonnegative_int, positive_float, positive_int
 from coverage_env.config import CoverageConfig
+from coverage_env.seeds import VALIDATION
 from coverage_env.sim import peaks_sensed
 
 _MOVING = 1e-3
@@ -94,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--action-gain", type=positive_float, default=None,
                         help="a GNN's action gain (default: the one stored in its checkpoint)")
     parser.add_argument("--episodes", type=positive_int, default=1000, help="episodes (default 1000)")
-    parser.add_argument("--first-seed", type=nonnegative_int, default=2_000_000, help="seed of the first episode")
+    parser.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seed of the first episode")
 
 
 def make_policy(name: str, action_gain: float | None) -> Any:

@@ -23,12 +23,13 @@ from benchmarks.evaluate import evaluate
 from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
+from coverage_env.seeds import TEST
 from policies import ExpertPolicy, LloydPolicy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller (default 100)")
-    parser.add_argument("--first-seed", type=nonnegative_int, default=10_000, help="seed of the first episode")
+    parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first, help="seed of the first episode")
     parser.add_argument("--out", type=output_folder, default=Path("runs/main"), help="output folder")
 
 

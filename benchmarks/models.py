@@ -12,7 +12,7 @@ its number of hops K and the `TrainingSizes` of its expert dataset and behaviour
    settings), and the model is loaded from there;
 3. otherwise an expert dataset is generated into ``{cache}/data/{tag}-{datakey}/``
    (`imitation.dataset.generate`, resumable) and a model is fitted to it (`imitation.train.train_bc`)
-   and saved to the cache (`policies.gnn.save_checkpoint`, written to a temporary name and renamed),
+   and saved to the cache (`policies.gnn.save_checkpoint`, which writes atomically),
    so an interrupted run picks up where it stopped.
 
 Models of the same env config and dataset settings share one dataset (e.g. K = 0, 1 and 2).
@@ -21,19 +21,18 @@ Models of the same env config and dataset settings share one dataset (e.g. K = 0
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
-import os
 import shlex
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import policies.gnn as gnn
 from coverage_env.config import CoverageConfig
+from coverage_env.files import sha256_file, sha256_json, write_json_atomic
 from imitation.dataset import generate, load
 from imitation.train import TrainConfig, checkpoint_metadata, train_bc
-import policies.gnn as gnn
 from policies.gnn import GNNConfig, GNNPolicy, save_checkpoint
 
 
@@ -110,11 +109,11 @@ class ModelSpec:
 
     @property
     def key(self) -> str:
-        return _digest(self.key_fields())
+        return sha256_json(self.key_fields())[:12]
 
     @property
     def data_key(self) -> str:
-        return _digest(self.data_fields())
+        return sha256_json(self.data_fields())[:12]
 
 
 @dataclass
@@ -206,7 +205,7 @@ class ModelCache:
         if policy.model.config.k_hops != spec.k_hops:
             return None, f"shipped checkpoint {name!r} has K={policy.model.config.k_hops}, expected K={spec.k_hops}"
         path = Path(gnn.CHECKPOINT_DIR if self.shipped_dir is None else self.shipped_dir) / f"{name}.pt"
-        identity = f"shipped:{name}:{_file_digest(path)}"
+        identity = f"shipped:{name}:{sha256_file(path)[:12]}"
         return ResolvedModel(spec, policy, "shipped", path, identity, f"shipped checkpoint {name!r}"), ""
 
     def _dataset(self, spec: ModelSpec) -> Path:
@@ -217,7 +216,7 @@ class ModelCache:
             return folder
         print(f"[models] {spec.tag}: generating {sizes.episodes} expert episodes into {folder}", flush=True)
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / "spec.json").write_text(json.dumps(spec.data_fields(), indent=2))
+        write_json_atomic(folder / "spec.json", spec.data_fields())
         generate(folder, spec.env, sizes.episodes, shard_size=sizes.shard_size, first_seed=sizes.first_seed,
                  expert=sizes.expert(), workers=sizes.workers, progress=self.progress)
         return folder
@@ -236,23 +235,9 @@ class ModelCache:
         command = "python -m benchmarks " + shlex.join(sys.argv[1:]) if sys.argv else "benchmarks.models"
         metadata = checkpoint_metadata(spec.env, summary, result, train, command,
                                        {"cache_key": spec.key, "cache_key_fields": spec.key_fields()})
-        temporary = path.with_name(f"{path.stem}.tmp-{os.getpid()}.pt")
-        save_checkpoint(temporary, result.model, metadata)
-        os.replace(temporary.with_suffix(".json"), path.with_suffix(".json"))
-        os.replace(temporary, path)
+        save_checkpoint(path, result.model, metadata)
         policy = GNNPolicy(result.model)
         policy.metadata = json.loads(path.with_suffix(".json").read_text())
         print(f"[models] {spec.tag}: best validation loss {result.best_val_loss:.4f}; wrote {path}", flush=True)
         return policy
 
-
-def _digest(fields: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:12]
-
-
-def _file_digest(path: Path) -> str:
-    hasher = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            hasher.update(block)
-    return hasher.hexdigest()[:12]

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from coverage_env.files import jsonable
+
 #: Radius of the disk the robots start in. Chosen so that Lloyd's limited-range law covers
 #: 40-50 % of the peaks at t = 64 (paper: 45 %); see README "Calibration of init_spread".
 CALIBRATED_INIT_SPREAD = 4.5
@@ -145,23 +147,7 @@ class CoverageConfig:
 
     def to_json(self) -> dict[str, Any]:
         """The fields as JSON-friendly values (arrays as nested lists, inf as the string "inf")."""
-
-        def encode(value: Any) -> Any:
-            if isinstance(value, np.integer):
-                return int(value)
-            if isinstance(value, np.floating):
-                value = float(value)
-            if isinstance(value, np.ndarray):
-                return value.tolist()
-            if isinstance(value, float) and math.isinf(value):
-                return "inf"
-            if isinstance(value, tuple):
-                return list(value)
-            if hasattr(value, "to_json"):
-                return value.to_json()
-            return value
-
-        return {name: encode(value) for name, value in self.to_dict().items()}
+        return jsonable(self.to_dict())
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> "CoverageConfig":

@@ -1,19 +1,21 @@
-"""Files every command writes: atomic replacement, JSON of our values, and content hashes.
+"""Files every command writes: atomic replacement, the writer lock of an output folder, JSON of
+our values, and content hashes.
 
 A writer never leaves a half-written file under its final name: `atomic_write` writes to
-``<name>.tmp-<pid>`` beside it, syncs it and renames it into place (`TEMPORARY` matches those
-names, so a writer holding its folder's lock can remove the ones a killed run left).
+``<name>.tmp-<pid>`` beside it, syncs it and renames it into place. A writer holds its output
+folder's `writer_lock`, which also removes the temporaries (`TEMPORARY`) killed writers left.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import json
 import math
 import os
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO, Iterator
@@ -22,6 +24,42 @@ import numpy as np
 
 #: Names of the temporaries `atomic_write` renames into place (``<name>.tmp-<pid>[.<suffix>]``).
 TEMPORARY = re.compile(r".+\.tmp-\d+(\.\w+)?")
+
+#: The lock file `writer_lock` holds in a folder.
+LOCK = ".lock"
+
+
+class FolderInUse(RuntimeError):
+    """Another writer holds a folder's `writer_lock`."""
+
+
+@contextmanager
+def writer_lock(folder: Path | str) -> Iterator[Path]:
+    """Make `folder` (with its parents) and hold its exclusive writer lock for the block.
+
+    The lock is an `fcntl.flock` on ``folder/.lock``, which records the holder's pid; the OS drops
+    it when the holder exits, killed or not, so it never outlives a crash. Once it holds the lock,
+    the writer deletes the temporaries (`TEMPORARY`) in `folder`: every writer takes the lock, so
+    they are leftovers of killed ones. Another holder, in this process (flock locks belong to the
+    open file) or another, makes it raise `FolderInUse` naming the folder and that holder's pid.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise FolderInUse(f"{folder} is in use: another writer (pid {holder}) holds its lock {folder / LOCK}; "
+                              "wait for it to finish or choose another output folder") from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        for stale in folder.iterdir():
+            if TEMPORARY.fullmatch(stale.name) and stale.is_file():
+                stale.unlink()
+        yield folder
 
 
 def temporary_path(path: Path, keep_suffix: bool = False) -> Path:
@@ -50,15 +88,16 @@ def atomic_write(path: Path | str) -> Iterator[BinaryIO]:
 
 
 def write_json_atomic(path: Path | str, data: Any, indent: int | None = 2) -> None:
-    """Write `jsonable(data)` to `path` atomically (NaN and inf are written as strings)."""
+    """Write `jsonable(data)` to `path` atomically."""
     with atomic_write(path) as handle:
-        handle.write((json.dumps(jsonable(data), indent=indent, allow_nan=False) + "\n").encode())
+        handle.write((json.dumps(jsonable(data), indent=indent) + "\n").encode())
 
 
 def jsonable(value: Any) -> Any:
     """JSON-friendly form of our values: objects with ``to_json()``, dataclasses, mappings,
-    sequences, numpy arrays and scalars, torch tensors, paths; non-finite floats as the strings
-    "inf", "-inf" and "nan". Anything else is a `TypeError` naming its type."""
+    sequences, numpy arrays and scalars, torch tensors, paths; infinities as the strings "inf"
+    and "-inf" (NaN stays a float, which `json` writes as NaN). Anything else is a `TypeError`
+    naming its type."""
     if hasattr(value, "to_json") and callable(value.to_json):
         return jsonable(value.to_json())
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
@@ -71,8 +110,8 @@ def jsonable(value: Any) -> Any:
         return jsonable(value.tolist())
     if isinstance(value, np.generic):
         return jsonable(value.item())
-    if isinstance(value, float) and not math.isfinite(value):
-        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
     if isinstance(value, Path):
         return str(value)
     if value is None or isinstance(value, (bool, int, float, str)):
@@ -92,11 +131,3 @@ def sha256_file(path: Path | str) -> str:
 def sha256_json(value: Any) -> str:
     """Hex sha256 of `jsonable(value)` written with sorted keys (a key for caches)."""
     return hashlib.sha256(json.dumps(jsonable(value), sort_keys=True).encode()).hexdigest()
-
-
-def remove_temporaries(folder: Path | str, keep: Callable[[Path], bool] = lambda path: False) -> list[Path]:
-    """Delete the temporaries (`TEMPORARY`) a killed writer left in `folder`; returns them."""
-    removed = [path for path in Path(folder).iterdir() if TEMPORARY.fullmatch(path.name) and not keep(path)]
-    for path in removed:
-        path.unlink(missing_ok=True)
-    return removed

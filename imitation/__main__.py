@@ -27,11 +27,24 @@ import sys
 from contextlib import ExitStack, nullcontext
 from pathlib import Path
 
-from coverage_env.cli import (existing_file, existing_folder, fraction, fraction_below_one, nonnegative_float,
-                              nonnegative_int, one_line_errors, output_file, output_folder, positive_float,
-                              positive_int, radius)
+from coverage_env.cli import (
+    existing_file,
+    existing_folder,
+    fraction,
+    fraction_below_one,
+    nonnegative_float,
+    nonnegative_int,
+    one_line_errors,
+    output_file,
+    output_folder,
+    positive_float,
+    positive_int,
+    radius,
+)
 from coverage_env.config import CoverageConfig
-from imitation.dataset import FolderInUse, generate, load, read_manifests, with_area_offsets, writer_lock
+from coverage_env.files import FolderInUse, writer_lock
+from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
+from imitation.dataset import generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
 from imitation.train import SCHEDULES, TrainConfig, TrainingDiverged, checkpoint_metadata, dagger, train_bc
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
@@ -87,7 +100,7 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--out", type=output_folder, required=True)
     gen.add_argument("--episodes", type=positive_int, required=True)
     gen.add_argument("--shard-size", type=positive_int, default=50)
-    gen.add_argument("--first-seed", type=nonnegative_int, default=0)
+    gen.add_argument("--first-seed", type=nonnegative_int, default=TRAINING.first)
     gen.add_argument("--workers", type=positive_int, default=None, help="local processes (default: all cores)")
     gen.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                      help="run on Ray: no ADDRESS starts a local instance, else ray.init(address=ADDRESS)")
@@ -112,14 +125,14 @@ def _parser() -> argparse.ArgumentParser:
     dag.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
     dag.add_argument("--rounds", type=positive_int, default=3)
     dag.add_argument("--episodes-per-round", type=positive_int, default=500)
-    dag.add_argument("--first-seed", type=nonnegative_int, default=1_000_000,
+    dag.add_argument("--first-seed", type=nonnegative_int, default=DAGGER.first,
                      help="seeds of the rollouts (keep apart from data)")
     dag.add_argument("--rollouts", type=output_folder, default=None, help="where to keep the relabelled rollouts")
     dag.add_argument("--beta", type=fraction, default=0.0,
                      help="round i drives with the expert with probability beta^(i+1) (default 0: the GNN alone)")
     dag.add_argument("--validation-episodes", type=nonnegative_int, default=0,
                      help="score every round by mean final J on this many held-out episodes and keep the best")
-    dag.add_argument("--validation-first-seed", type=nonnegative_int, default=2_000_000)
+    dag.add_argument("--validation-first-seed", type=nonnegative_int, default=VALIDATION.first)
     dag.add_argument("--action-gain", type=positive_float, default=1.0,
                      help="gain on the GNN's outputs while it drives and is scored (default 1, the raw outputs: "
                           "with the shipped models' gains in the loop DAgger made them worse); choose the deployed "
@@ -130,7 +143,7 @@ def _parser() -> argparse.ArgumentParser:
     gain.add_argument("--checkpoint", type=existing_file, required=True)
     gain.add_argument("--gains", type=positive_float, nargs="+", required=True, help="candidate gains")
     gain.add_argument("--episodes", type=positive_int, default=2000)
-    gain.add_argument("--first-seed", type=nonnegative_int, default=2_000_000, help="seeds of the held-out episodes")
+    gain.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seeds of the held-out episodes")
     gain.add_argument("--write", action="store_true", help="store the best gain in the checkpoint's metadata")
     return parser
 

@@ -43,15 +43,11 @@ configs, and seeds in more than one shard (an episode must not be both trained a
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
 import json
 import os
-import re
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -59,50 +55,15 @@ from tqdm.auto import tqdm
 import coverage_env
 from coverage_env.config import CoverageConfig
 from coverage_env.domain import Domain
+from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
 from coverage_env.sim import CoverageSim, area_offsets
 
 MANIFEST = "manifest.json"
 ARRAYS = ("features", "adjacency", "positions", "actions", "seeds")
-LOCK = ".lock"
-TEMPORARY = re.compile(r".+\.tmp-\d+")
-"""Names of the temporaries writers rename into place (``<name>.tmp-<pid>``)."""
 
 
 class DatasetError(ValueError):
     """A dataset folder is inconsistent, damaged or made with other settings."""
-
-
-class FolderInUse(RuntimeError):
-    """Another writer holds a folder's `writer_lock`."""
-
-
-@contextmanager
-def writer_lock(folder: Path | str) -> Iterator[Path]:
-    """Make `folder` (with its parents) and hold its exclusive writer lock for the block.
-
-    The lock is an `fcntl.flock` on ``folder/.lock``, which records the holder's pid; the OS drops
-    it when the holder exits, killed or not, so it never outlives a crash. Once it holds the lock,
-    the writer deletes the temporaries (`TEMPORARY`) in `folder`: every writer takes the lock, so
-    they are leftovers of killed ones. Another holder, in this process (flock locks belong to the
-    open file) or another, makes it raise `FolderInUse` naming the folder and that holder's pid.
-    """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / LOCK, "a+") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
-            raise FolderInUse(f"{folder} is in use: another writer (pid {holder}) holds its lock {folder / LOCK}; "
-                              "wait for it to finish or choose another output folder") from None
-        handle.truncate(0)
-        handle.write(str(os.getpid()))
-        handle.flush()
-        for stale in folder.iterdir():
-            if TEMPORARY.fullmatch(stale.name) and stale.is_file():
-                stale.unlink()
-        yield folder
 
 
 @dataclass(frozen=True)
@@ -165,28 +126,9 @@ def rollout(
 def write_shard(folder: Path, spec: ShardSpec, arrays: dict[str, np.ndarray]) -> str:
     """Write a shard atomically; returns its sha256."""
     path = folder / spec.filename
-    temporary = path.with_name(path.name + f".tmp-{os.getpid()}")
-    with open(temporary, "wb") as handle:
+    with atomic_write(path) as handle:
         np.savez(handle, **arrays)
-        handle.flush()
-        os.fsync(handle.fileno())
-    digest = sha256(temporary)
-    os.replace(temporary, path)
-    return digest
-
-
-def sha256(path: Path) -> str:
-    hasher = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            hasher.update(block)
-    return hasher.hexdigest()
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    temporary = path.with_name(path.name + f".tmp-{os.getpid()}")
-    temporary.write_text(json.dumps(data, indent=2))
-    os.replace(temporary, path)
+    return sha256_file(path)
 
 
 def _generate_shard(folder: str, config_json: dict, spec: ShardSpec, expert_json: dict) -> tuple[int, str]:
@@ -315,7 +257,7 @@ def _open_manifest(
                 raise DatasetError(f"{path}: existing dataset has {key}={manifest.get(key)!r}, asked for {value!r}")
         for index, entry in list(manifest["shards"].items()):
             shard = folder / entry["file"]
-            if not shard.exists() or sha256(shard) != entry["sha256"]:
+            if not shard.exists() or sha256_file(shard) != entry["sha256"]:
                 del manifest["shards"][index]
         manifest["episodes"] = sum(entry["episodes"] for entry in manifest["shards"].values())
     else:
@@ -446,7 +388,7 @@ def _read_shard(folder: Path, entry: dict, config: CoverageConfig) -> dict[str, 
     shard = folder / entry["file"]
     if not shard.exists():
         raise DatasetError(f"{shard} is listed in the manifest but missing")
-    if sha256(shard) != entry["sha256"]:
+    if sha256_file(shard) != entry["sha256"]:
         raise DatasetError(f"{shard} is damaged: its sha256 does not match the manifest; "
                            "delete it and rerun generation")
     e, t, n = entry["episodes"], config.max_cycles, config.n_robots

@@ -30,7 +30,6 @@ from coverage_env.sim import CoverageSim
 from imitation.dataset import rollout, save_aggregate, with_area_offsets
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
 
-
 SCHEDULES = ("constant", "cosine")
 # Samples whose shift operators are computed at once (bounds the float64 temporaries).
 _SHIFT_CHUNK = 65536

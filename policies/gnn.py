@@ -32,7 +32,8 @@ Public API
 ==========
 =============================================  ====================================================
 `GNNConfig`                                    architecture hyperparameters; `to_dict`/`from_dict`
-`CoverageGNN(config=None, communication=True)` the torch module; `forward(x, S, communication=None)`
+`CoverageGNN(config=None, communication=True)` the torch module; `forward(x, S, communication=None,
+                                               per_graph=False)`
 `shift_operator(adjacency, positions, C)`      S from the whole graph (B, N, N) (centralized view)
 `shift_operator_from_neighbours(...)`          S built row by row from each robot's own neighbour
                                                list and displacements (decentralized view)
@@ -85,6 +86,7 @@ import numpy as np
 
 from coverage_env.config import is_int, is_real
 from coverage_env.extras import require
+from coverage_env.files import atomic_write, jsonable
 from policies.base import features_of, limit_speed
 
 torch = require("torch")
@@ -559,33 +561,6 @@ def _max_speed_of(env: Any) -> float:
 
 
 # ----------------------------------------------------------------------------------- checkpoints
-def _jsonable(value: Any) -> Any:
-    """JSON-friendly form of metadata values (configs, dataclasses, numpy, paths, tuples)."""
-    if isinstance(value, GNNConfig):
-        return value.to_dict()
-    if hasattr(value, "to_json") and callable(value.to_json):
-        return _jsonable(value.to_json())
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return _jsonable(dataclasses.asdict(value))
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and math.isinf(value):
-        return "inf" if value > 0 else "-inf"
-    if isinstance(value, Path):
-        return str(value)
-    if torch.is_tensor(value):
-        return _jsonable(value.tolist())
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise ValueError(f"metadata value of type {type(value).__name__} is not JSON-serializable: {value!r}")
-
-
 #: Metadata key of the weights' checksum (`_weights_sha256`), one of `RESERVED_METADATA`.
 _CHECKSUM_KEY = "weights_sha256"
 #: Metadata keys every checkpoint holds, with their JSON types.
@@ -620,7 +595,8 @@ def save_checkpoint(
     `load_checkpoint(expected_config=...)` checks. The keys of `RESERVED_METADATA` (format,
     architecture, versions, weights checksum) are written by this function. A model with NaN or
     inf weights raises `ValueError`. With `sidecar`, a readable copy of the metadata goes to
-    ``<path stem>.json`` (never read back).
+    ``<path stem>.json`` (never read back). Both files are written atomically (`atomic_write`):
+    a killed writer leaves the previous files or none, never a part of one.
     """
     import coverage_env
 
@@ -639,14 +615,16 @@ def save_checkpoint(
         "coverage_env_version": coverage_env.__version__,
         "torch_version": torch.__version__,
         _CHECKSUM_KEY: _weights_sha256(state),
-        **_jsonable(dict(metadata or {})),
+        **jsonable(dict(metadata or {})),
     }
     text = json.dumps(meta, indent=2, sort_keys=True)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": state, "metadata_json": text}, path)
+    with atomic_write(path) as handle:
+        torch.save({"state_dict": state, "metadata_json": text}, handle)
     if sidecar:
-        path.with_suffix(".json").write_text(text + "\n")
+        with atomic_write(path.with_suffix(".json")) as handle:
+            handle.write((text + "\n").encode())
     return path
 
 
@@ -741,7 +719,7 @@ def load_checkpoint(
     if expected_config is not None:
         if "env_config" not in metadata:
             raise ValueError(f"{path}: an env config was expected but the checkpoint records none ('env_config')")
-        expected = _jsonable(expected_config)
+        expected = jsonable(expected_config)
         if not isinstance(expected, Mapping):
             raise ValueError(f"expected_config must be a CoverageConfig or a mapping, got {type(expected_config).__name__}")
         problems = _config_mismatches(expected, metadata["env_config"])

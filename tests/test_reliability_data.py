@@ -12,7 +12,8 @@ import sys
 import pytest
 
 from coverage_env.config import CoverageConfig
-from imitation.dataset import MANIFEST, DatasetError, FolderInUse, generate, load, writer_lock
+from coverage_env.files import FolderInUse, writer_lock
+from imitation.dataset import MANIFEST, DatasetError, generate, load
 
 SMALL = CoverageConfig(max_cycles=8)
 EXPERT = {"n_runs": 2, "max_iterations": 20}
@@ -65,7 +66,7 @@ def test_generate_into_a_folder_another_process_writes_is_refused_until_that_pro
 
     folder = tmp_path / "data"
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from imitation.dataset import writer_lock\n"
+        [sys.executable, "-c", "import sys; from coverage_env.files import writer_lock\n"
          f"with writer_lock({str(folder)!r}):\n    print('locked', flush=True); sys.stdin.read()"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:

@@ -14,6 +14,7 @@ from coverage_env.domain import l_shaped_room
 from coverage_env.env import CoverageEnv
 from coverage_env.rendering import CAPTION_HEIGHT, Renderer, record_episode, save_gif, voronoi_cells
 
+
 def _step(env: CoverageEnv) -> None:
     env.step({agent: np.array([0.5, 0.5]) for agent in env.agents})
 

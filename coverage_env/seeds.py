@@ -1,0 +1,56 @@
+"""The seed ranges of the paper config's episodes: each role draws from its own range, so that no
+episode is both learned from and reported.
+
+=============  ======================  ==============================================================
+range          seeds                   used by
+=============  ======================  ==============================================================
+`TRAINING`     0 .. 999,999            expert datasets (`python -m imitation generate`)
+`TEST`         10,000 .. 10,099        the default evaluation episodes (`benchmarks main`, exp1-4)
+`DAGGER`       1,000,000 .. 1,999,999  DAgger's rollouts
+`VALIDATION`   2,000,000 .. 2,999,999  DAgger's round choice, the action gain, analyses
+`SELECTION`    3,000,000 .. 3,999,999  spent: once used to choose between shipped models
+`HELD_OUT`     4,000,000 .. 4,999,999  the headline figures, never used to train or choose
+=============  ======================  ==============================================================
+
+`TEST` lies inside `TRAINING`'s span: the shipped datasets use 0 .. 3,999 and 100,000 .. 263,999,
+and the experiment runner refuses to train on seeds that overlap its evaluation seeds
+(`check_disjoint`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SeedRange:
+    """Seeds ``first .. first + size - 1`` of one role."""
+
+    name: str
+    first: int
+    size: int
+
+    def seeds(self, count: int | None = None, offset: int = 0) -> range:
+        """The first `count` seeds (all by default) from `offset` on; `ValueError` past the range."""
+        count = self.size - offset if count is None else count
+        if offset < 0 or count < 0 or offset + count > self.size:
+            raise ValueError(f"{self.name} seeds hold {self.size}: cannot take {count} from offset {offset}")
+        return range(self.first + offset, self.first + offset + count)
+
+
+TRAINING = SeedRange("training", 0, 1_000_000)
+TEST = SeedRange("test", 10_000, 100)
+DAGGER = SeedRange("dagger", 1_000_000, 1_000_000)
+VALIDATION = SeedRange("validation", 2_000_000, 1_000_000)
+SELECTION = SeedRange("selection", 3_000_000, 1_000_000)
+HELD_OUT = SeedRange("held-out", 4_000_000, 1_000_000)
+
+
+def check_disjoint(**ranges: range) -> None:
+    """`ValueError` naming the first two of the named seed ranges that share a seed."""
+    named = [(name, seeds) for name, seeds in ranges.items() if len(seeds)]
+    for i, (name, seeds) in enumerate(named):
+        for other, others in named[i + 1:]:
+            if seeds.start < others.stop and others.start < seeds.stop:
+                raise ValueError(f"{name} seeds {seeds.start}..{seeds.stop - 1} overlap the {other} seeds "
+                                 f"{others.start}..{others.stop - 1}: choose other first seeds")
