@@ -4,18 +4,22 @@
 Each type is an `argparse` ``type=`` callable: it returns the parsed value or raises
 `argparse.ArgumentTypeError`, which argparse reports as one line naming the option, with exit
 status 2. `one_line_errors` reports the errors of a command's own checks the same way, with exit
-status 1.
+status 1. `add_dataclass_arguments` makes the options of a config dataclass from its fields and
+their docstrings, and `dataclass_from_arguments` builds the dataclass back, so that a default is
+written once.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
+from collections.abc import Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator
 
 
 def positive_int(text: str) -> int:
@@ -151,3 +155,109 @@ def one_line_errors(*errors: type[BaseException]) -> Iterator[None]:
     except errors as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(1) from error
+
+
+def add_dataclass_arguments(parser: Any, cls: type, names: Sequence[str] | None = None,
+                            title: str | None = None, defaults: Mapping[str, Any] | None = None) -> None:
+    """Add an option ``--field-name`` for each field of dataclass `cls` (`names`: a subset), so
+    that a default and its documentation are written once, in the dataclass. Its help is the
+    field's docstring and the default `defaults` gives or else the dataclass's; the option's value
+    is parsed by the field's annotated type (int, float with ``inf``, str, bool as
+    ``--name/--no-name``, tuple of floats) and checked by the dataclass's own validation (a value
+    it refuses is argparse's one-line error), and left None when not given, so that
+    `dataclass_from_arguments` builds the dataclass with its own defaults."""
+    group = parser.add_argument_group(title or f"{cls.__name__} fields")
+    docs = field_docstrings(cls)
+    defaults = dict(defaults or {})
+    for field in _cli_fields(cls, names):
+        default = defaults.get(field.name, field.default)
+        help_text = f"{' '.join(docs.get(field.name, '').split())} (default: {default!r})".replace("%", "%%")
+        option = "--" + field.name.replace("_", "-")
+        kind = _annotation(field)
+        if kind == "bool":
+            group.add_argument(option, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        elif kind == "pair":
+            group.add_argument(option, type=_any_float, nargs=2, default=None, metavar=("LOW", "HIGH"), help=help_text)
+        else:
+            parse = {"int": _any_int, "float": _any_float, "str": str}[kind]
+            group.add_argument(option, type=_checked_by(cls, field.name, parse), default=None, help=help_text)
+
+
+def dataclass_from_arguments(cls: type, args: argparse.Namespace, names: Sequence[str] | None = None,
+                             defaults: Mapping[str, Any] | None = None) -> Any:
+    """`cls` built from the options `add_dataclass_arguments` added: given values, else `defaults`,
+    else the dataclass's own defaults. An invalid value raises the dataclass's `ValueError`."""
+    values = dict(defaults or {})
+    for field in _cli_fields(cls, names):
+        given = getattr(args, field.name, None)
+        if given is not None:
+            values[field.name] = tuple(given) if isinstance(given, list) else given
+    return cls(**values)
+
+
+def field_docstrings(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass: the string literal after each field."""
+    import ast
+    import inspect
+    import textwrap
+
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0].body
+        for statement, following in zip(body, body[1:]):
+            if (isinstance(statement, ast.AnnAssign) and isinstance(statement.target, ast.Name)
+                    and isinstance(following, ast.Expr) and isinstance(following.value, ast.Constant)
+                    and isinstance(following.value.value, str)):
+                docs[statement.target.id] = inspect.cleandoc(following.value.value)
+    return docs
+
+
+def _cli_fields(cls: type, names: Sequence[str] | None) -> list[dataclasses.Field]:
+    fields = {field.name: field for field in dataclasses.fields(cls)}
+    unknown = sorted(set(names or ()) - set(fields))
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field(s) {unknown}")
+    chosen = [fields[name] for name in names] if names is not None else list(fields.values())
+    return [field for field in chosen if _annotation(field) is not None]
+
+
+def _annotation(field: dataclasses.Field) -> str | None:
+    """The command-line kind of a field's type: "int", "float", "str", "bool", "pair", or None
+    for types no option can give (arrays, polygons)."""
+    annotation = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", str(field.type))
+    parts = {part.strip() for part in annotation.split("|")} - {"None"}
+    if parts == {"tuple[float, float]"}:
+        return "pair"
+    if len(parts) == 1 and (kind := next(iter(parts))) in ("int", "float", "str", "bool"):
+        return kind
+    return None
+
+
+def _checked_by(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[str], Any]:
+    """An argparse type: `parse`, then the value must pass `cls`'s validation of field `name`."""
+
+    def check(text: str) -> Any:
+        value = parse(text)
+        try:
+            cls(**{name: value})
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+        return value
+
+    return check
+
+
+def _any_int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def _any_float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None

@@ -28,60 +28,45 @@ from contextlib import ExitStack, nullcontext
 from pathlib import Path
 
 from coverage_env.cli import (
+    add_dataclass_arguments,
+    dataclass_from_arguments,
     existing_file,
     existing_folder,
     fraction,
-    fraction_below_one,
-    nonnegative_float,
     nonnegative_int,
     one_line_errors,
     output_file,
     output_folder,
     positive_float,
     positive_int,
-    radius,
 )
 from coverage_env.config import CoverageConfig
 from coverage_env.files import FolderInUse, writer_lock
 from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
+from imitation.dagger import dagger
 from imitation.dataset import generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
-from imitation.train import SCHEDULES, TrainConfig, TrainingDiverged, checkpoint_metadata, dagger, train_bc
+from imitation.train import TrainConfig, TrainingDiverged, checkpoint_metadata, train_bc
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
 
 
 def _env_arguments(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group("environment (CoverageConfig fields)")
-    group.add_argument("--n-robots", type=positive_int, default=None)
-    group.add_argument("--sensing-radius", type=radius, default=None)
-    group.add_argument("--max-cycles", type=positive_int, default=None)
-    group.add_argument("--n-peaks", type=positive_int, default=None)
-    group.add_argument("--init-spread", type=nonnegative_float, default=None)
+    add_dataclass_arguments(parser, CoverageConfig, title="environment (CoverageConfig fields; default: the paper config)")
 
 
 def _env_config(args: argparse.Namespace) -> CoverageConfig:
-    fields = {name: getattr(args, name) for name in ("n_robots", "sensing_radius", "max_cycles", "n_peaks", "init_spread")}
-    return CoverageConfig.from_kwargs(**{k: v for k, v in fields.items() if v is not None})
+    return dataclass_from_arguments(CoverageConfig, args)
 
 
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_argument_group("training")
-    defaults = TrainConfig()
-    group.add_argument("--epochs", type=positive_int, default=defaults.epochs)
-    group.add_argument("--batch-size", type=positive_int, default=defaults.batch_size)
-    group.add_argument("--lr", type=positive_float, default=defaults.lr)
-    group.add_argument("--schedule", choices=SCHEDULES, default=defaults.schedule,
-                       help="learning-rate schedule: constant, or cosine decay to 0 over the epochs")
-    group.add_argument("--val-fraction", type=fraction_below_one, default=defaults.val_fraction)
-    group.add_argument("--seed", type=nonnegative_int, default=defaults.seed)
-    group.add_argument("--threads", type=positive_int, default=None)
+    add_dataclass_arguments(parser, TrainConfig, title="training (TrainConfig fields)")
+    group = parser.add_argument_group("training logs")
     group.add_argument("--log", type=output_file(".csv"), default=None, help="CSV log of every epoch")
     group.add_argument("--tensorboard", type=output_folder, default=None, help="TensorBoard log folder (optional)")
 
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, schedule=args.schedule,
-                       val_fraction=args.val_fraction, seed=args.seed, threads=args.threads)
+    return dataclass_from_arguments(TrainConfig, args)
 
 
 def _data_summary(folders: list[Path], manifests: list[dict], data: dict) -> dict:
@@ -110,12 +95,7 @@ def _parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="behaviour cloning")
     train.add_argument("--data", type=existing_folder, nargs="+", required=True)
     train.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
-    train.add_argument("--k-hops", type=nonnegative_int, default=2)
-    train.add_argument("--width", type=positive_int, default=64)
-    train.add_argument("--layers", type=positive_int, default=2)
-    train.add_argument("--edge-scale", type=positive_float, default=GNNConfig().edge_scale)
-    train.add_argument("--area-offsets", action="store_true",
-                       help="beyond the paper: also feed each robot p - g (see policies.gnn)")
+    add_dataclass_arguments(train, GNNConfig, title="architecture (GNNConfig fields; default: the paper's)")
     _train_arguments(train)
 
     dag = commands.add_parser("dagger", help="DAgger rounds starting from a checkpoint")
@@ -173,8 +153,7 @@ def _train(args: argparse.Namespace, command: str) -> None:
         manifests = read_manifests(args.data)
         env_config = CoverageConfig.from_json(manifests[0]["config"])
         data = load(args.data)
-        architecture = GNNConfig(k_hops=args.k_hops, width=args.width, layers=args.layers, edge_scale=args.edge_scale,
-                                 area_offsets=args.area_offsets)
+        architecture = dataclass_from_arguments(GNNConfig, args)
         if architecture.area_offsets:
             data = with_area_offsets(data, env_config)
         result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)

@@ -1,10 +1,9 @@
-"""Behaviour cloning and DAgger for the GNN controller.
+"""Behaviour cloning of the GNN controller (DAgger builds on it: `imitation.dagger`).
 
 `train_bc` fits `CoverageGNN` to expert labels with the paper's MSE loss
 E ||u^G(x; G) - u^E||² (Adam, lr 1e-4 by default as in the paper), holds out whole episodes for
 validation, keeps the best-validation weights, logs every epoch to CSV (and TensorBoard if asked)
-and is seeded. `dagger` goes beyond the paper: it rolls out the current GNN, relabels the visited
-states with the expert, aggregates them with the data so far and retrains.
+and is seeded.
 
 Training data with NaN or inf features, positions or labels raises `ValueError` before training;
 a NaN or inf training loss, weight or validation loss stops training with `TrainingDiverged`
@@ -13,7 +12,6 @@ a NaN or inf training loss, weight or validation loss stops training with `Train
 
 from __future__ import annotations
 
-import copy
 import csv
 import math
 import time
@@ -25,10 +23,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from coverage_env.config import CoverageConfig, is_int, is_real
+from coverage_env.config import CoverageConfig, is_real
 from coverage_env.sim import CoverageSim
-from imitation.dataset import rollout, save_aggregate, with_area_offsets
-from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, shift_operator
+from policies.gnn import CoverageGNN, GNNConfig, shift_operator
 
 SCHEDULES = ("constant", "cosine")
 # Samples whose shift operators are computed at once (bounds the float64 temporaries).
@@ -247,112 +244,6 @@ def evaluate_loss(model: CoverageGNN, features, shift, labels, index: torch.Tens
 
 def _mse(model: CoverageGNN, features, shift, labels) -> torch.Tensor:
     return ((model(features, shift) - labels) ** 2).sum(-1).mean()
-
-
-def dagger(
-    model: CoverageGNN,
-    base_data: dict[str, np.ndarray],
-    env_config: CoverageConfig,
-    rounds: int,
-    episodes_per_round: int,
-    first_seed: int,
-    out: Path,
-    train_config: TrainConfig | None = None,
-    expert: dict | None = None,
-    beta: float = 0.0,
-    validation_seeds: Sequence[int] = (),
-    log_csv: Path | None = None,
-    tensorboard: Path | None = None,
-    action_gain: float = 1.0,
-    progress: bool = True,
-) -> tuple[TrainResult, list[dict]]:
-    """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
-    expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything.
-
-    In round i (from 0) each environment step is driven by the expert with probability
-    beta^(i+1), else by the GNN (beta = 0: the GNN alone). With `validation_seeds`, every round's
-    model and the initial one (recorded as round -1) are scored by their mean final J on those
-    episodes (keep them apart from training and test seeds) and the best is returned; otherwise
-    the last round's; when that is the initial model, its result's ``best_val_loss`` is its
-    `validation_loss` on `base_data` and ``best_epoch`` is -1. Round i's training is logged to
-    ``<log_csv stem>-round-<i>.csv`` and ``<tensorboard>/round-<i>`` when those are given. The
-    GNN drives and is scored with `action_gain` (see `policies.gnn.GNNPolicy`). `rounds` and
-    `episodes_per_round` must be integers >= 1; a round whose training diverges raises
-    `TrainingDiverged` naming the round.
-    """
-    from policies import ExpertPolicy
-
-    for name, value in (("rounds", rounds), ("episodes_per_round", episodes_per_round)):
-        if not (is_int(value) and value >= 1):
-            raise ValueError(f"dagger: {name}={value!r}: must be an integer >= 1")
-    train_config = train_config or TrainConfig()
-    if model.config.area_offsets and "area_offsets" not in base_data:
-        base_data = with_area_offsets(base_data, env_config)
-    aggregate = {name: [array] for name, array in base_data.items()}
-    record = []
-
-    def validation_reward(candidate: CoverageGNN) -> float:
-        return final_reward(GNNPolicy(candidate, action_gain=action_gain), env_config, validation_seeds)
-
-    best_reward = validation_reward(model) if validation_seeds else -math.inf
-    best: tuple[CoverageGNN, TrainResult | None] = (copy.deepcopy(model), None)
-    if validation_seeds:
-        record.append({"round": -1, "episodes": len(base_data["seeds"]), "validation_final_reward": best_reward})
-    for round_index in range(rounds):
-        seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
-        labeler = ExpertPolicy(**(expert or {}))
-        share = beta ** (round_index + 1) if beta > 0 else 0.0
-        driver = MixedDriver(labeler, GNNPolicy(model, action_gain=action_gain), share, seed=round_index)
-        visited = rollout(env_config, seeds, labeler, driver=driver)
-        save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config,
-                       {"dagger_round": round_index, "expert_share": share, **(expert or {})})
-        if model.config.area_offsets:
-            visited = with_area_offsets(visited, env_config)
-        for name, array in visited.items():
-            aggregate[name].append(array)
-        merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}
-        tag = f"round-{round_index:02d}"
-        round_csv = None if log_csv is None else Path(log_csv).with_name(f"{Path(log_csv).stem}-{tag}.csv")
-        round_board = None if tensorboard is None else Path(tensorboard) / tag
-        try:
-            result = train_bc(merged, config=train_config, model=model, log_csv=round_csv, tensorboard=round_board,
-                              progress=progress)
-        except TrainingDiverged as error:
-            raise TrainingDiverged(f"DAgger round {round_index}: {error}") from error
-        model = result.model
-        entry = {"round": round_index, "episodes": len(merged["seeds"]), "expert_share": share, **result.summary()}
-        if validation_seeds:
-            entry["validation_final_reward"] = validation_reward(model)
-            if entry["validation_final_reward"] > best_reward:
-                best_reward, best = entry["validation_final_reward"], (copy.deepcopy(model), result)
-        else:
-            best = (model, result)
-        record.append(entry)
-    best_model, best_result = best
-    if best_result is None:
-        best_result = TrainResult(best_model, validation_loss(best_model, base_data, train_config), -1)
-    best_result.model = best_model
-    return best_result, record
-
-
-class MixedDriver:
-    """Drives each environment, at each step, with the expert's action with probability `share`,
-    else with the learner's (both follow the batched policy protocol; the expert is already reset
-    as the labeler)."""
-
-    def __init__(self, expert: Any, learner: Any, share: float, seed: int = 0) -> None:
-        self.expert, self.learner, self.share = expert, learner, share
-        self.rng = np.random.default_rng(seed)
-
-    def reset_batch(self, sim: Any) -> None:
-        self.learner.reset_batch(sim)
-
-    def act_batch(self, sim: Any) -> np.ndarray:
-        learned = self.learner.act_batch(sim)
-        if self.share <= 0:
-            return learned
-        chosen = self.rng.random(sim.n_envs) < self.share
-        return np.where(chosen[:, None, None], self.expert.act_batch(sim), learned)
 
 
 def final_rewards(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> np.ndarray:

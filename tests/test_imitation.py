@@ -15,8 +15,16 @@ import torch
 
 from benchmarks.evaluate import evaluate_env
 from coverage_env.config import CoverageConfig
-from imitation.dataset import ARRAYS, MANIFEST, DatasetError, generate, load, with_area_offsets
-from imitation.train import TrainConfig, checkpoint_metadata, dagger, train_bc
+from imitation.dagger import dagger
+from imitation.dataset import (
+    ARRAYS,
+    MANIFEST,
+    DatasetError,
+    generate,
+    load,
+    with_area_offsets,
+)
+from imitation.train import TrainConfig, checkpoint_metadata, train_bc
 from policies.gnn import GNNConfig, GNNPolicy, load_checkpoint, save_checkpoint
 
 SMALL = CoverageConfig(max_cycles=8)

@@ -204,7 +204,7 @@ def test_cli_refuses_a_folder_without_manifest_in_one_line(tmp_path, capsys):
     (["generate", "--out", "{tmp}/file/d", "--episodes", "2"], "cannot make {tmp}/file/d: {tmp}/file is not a folder"),
     (["train", "--data", "{tmp}", "--out", "{tmp}/m.txt"], "argument --out: {tmp}/m.txt must end in .pt"),
     (["train", "--data", "{tmp}/missing", "--out", "{tmp}/m.pt"], "argument --data: {tmp}/missing does not exist"),
-    (["train", "--data", "{tmp}", "--out", "{tmp}/m.pt", "--val-fraction", "1"], "--val-fraction: 1 must be in [0, 1)"),
+    (["train", "--data", "{tmp}", "--out", "{tmp}/m.pt", "--val-fraction", "1"], "argument --val-fraction: TrainConfig.val_fraction=1.0: must be in [0, 1)"),
     (["dagger", "--data", "{tmp}", "--init", "{tmp}/none.pt", "--out", "{tmp}/m.pt"], "--init: {tmp}/none.pt does not"),
     (["dagger", "--data", "{tmp}", "--init", "{tmp}/file", "--out", "{tmp}/m.pt", "--beta", "2"], "--beta: 2 must be"),
     (["gain", "--checkpoint", "{tmp}/file", "--gains", "0"], "argument --gains: 0 must be > 0"),

@@ -14,10 +14,17 @@ import pytest
 import torch
 
 from coverage_env.config import CoverageConfig
+from imitation.dagger import dagger
 from imitation.dataset import generate, load
-from imitation.train import TrainConfig, TrainingDiverged, dagger, train_bc, validation_loss
+from imitation.train import TrainConfig, TrainingDiverged, train_bc, validation_loss
 from policies import gnn
-from policies.gnn import CoverageGNN, GNNConfig, available_checkpoints, load_checkpoint, save_checkpoint
+from policies.gnn import (
+    CoverageGNN,
+    GNNConfig,
+    available_checkpoints,
+    load_checkpoint,
+    save_checkpoint,
+)
 
 SMALL = CoverageConfig(max_cycles=8)
 EXPERT = {"n_runs": 2, "max_iterations": 20}
