@@ -157,7 +157,7 @@ class ModelCache:
         self.use_shipped = use_shipped
         self.progress = progress
         self.shipped_dir = None if shipped_dir is None else Path(shipped_dir)
-        """Where the shipped checkpoints are (None: `policies.gnn.CHECKPOINT_DIR`, read at use)."""
+        """Where the shipped checkpoints are (None: `policies.gnn.checkpoint.CHECKPOINT_DIR`, read at use)."""
         self._resolved: dict[str, ResolvedModel] = {}
 
     def resolve(self, spec: ModelSpec) -> ResolvedModel:
@@ -204,7 +204,7 @@ class ModelCache:
             return None, f"shipped checkpoint {name!r} not usable here ({error})"
         if policy.model.config.k_hops != spec.k_hops:
             return None, f"shipped checkpoint {name!r} has K={policy.model.config.k_hops}, expected K={spec.k_hops}"
-        path = Path(gnn.CHECKPOINT_DIR if self.shipped_dir is None else self.shipped_dir) / f"{name}.pt"
+        path = Path(gnn.checkpoint.CHECKPOINT_DIR if self.shipped_dir is None else self.shipped_dir) / f"{name}.pt"
         identity = f"shipped:{name}:{sha256_file(path)[:12]}"
         return ResolvedModel(spec, policy, "shipped", path, identity, f"shipped checkpoint {name!r}"), ""
 

@@ -326,7 +326,7 @@ def test_checkpoint_architecture_mismatch(tmp_path):
 
 
 def test_pretrained(tmp_path, monkeypatch):
-    monkeypatch.setattr(gnn, "CHECKPOINT_DIR", tmp_path)
+    monkeypatch.setattr(gnn.checkpoint, "CHECKPOINT_DIR", tmp_path)
     with pytest.raises(ValueError, match="none"):
         GNNPolicy.pretrained("paper-k2")
     save_checkpoint(tmp_path / "paper-k2.pt", CoverageGNN(), {"env_config": coverage_env.CoverageConfig()})
