@@ -29,7 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from coverage_env.sim import CoverageSim
+from coverage_env.sim import CoverageSim, clip_speed
 
 
 @runtime_checkable
@@ -57,7 +57,6 @@ def features_of(observation: Any) -> np.ndarray:
 
 
 def limit_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
-    """Scale actions (..., 2) down to norm `max_speed`, in float32 as the action space."""
-    norms = np.linalg.norm(actions, axis=-1, keepdims=True)
-    scale = np.minimum(1.0, max_speed / np.maximum(norms, 1e-30))
-    return (actions * scale).astype(np.float32)
+    """Actions (..., 2) scaled down to norm `max_speed` as the simulator does
+    (`coverage_env.sim.clip_speed`, in float64), then cast to the action space's float32."""
+    return clip_speed(np.asarray(actions, dtype=np.float64), max_speed).astype(np.float32)
