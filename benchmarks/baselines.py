@@ -11,7 +11,7 @@ from typing import Mapping
 import numpy as np
 
 from benchmarks.evaluate import Evaluation, evaluate
-from benchmarks.plots import reward_vs_time
+from benchmarks.figures import reward_vs_time
 from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.seeds import TEST

@@ -1,10 +1,10 @@
-"""The evaluation loop every experiment uses.
+"""The evaluation every experiment uses.
 
-`evaluate(policy, config, seeds)` runs one episode per seed over a batched `CoverageSim` and
-records J and the fraction of peaks covered at every step (t = 0 .. T). `trajectories(policy, config,
-seeds)` keeps the robots' positions at every step instead. An environment reset with
-seed s has the same density and start for every policy, so controllers are compared on identical
-initial conditions. `evaluate_env` does the same through the plain PettingZoo loop.
+`evaluate(policy, config, seeds)` runs one episode per seed over batched `CoverageSim`s
+(`policies.rollout.rollout`) and records J and the fraction of peaks covered at every step
+(t = 0 .. T). An environment reset with seed s has the same density and start for every policy, so
+controllers are compared on identical initial conditions. `evaluate_env` does the same through the
+plain PettingZoo loop, the reference the batched path is tested against.
 """
 
 from __future__ import annotations
@@ -13,11 +13,10 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
-from coverage_env.sim import CoverageSim
+from policies.rollout import rollout
 
 
 @dataclass(frozen=True)
@@ -64,26 +63,10 @@ def evaluate(
     batch_size: int = 100,
     progress: bool | str = False,
 ) -> Evaluation:
-    """Run `policy` for one episode per seed over batches of `batch_size` environments."""
-    seeds = np.asarray(list(seeds), dtype=np.int64)
-    steps = config.max_cycles
-    rewards = np.empty((len(seeds), steps + 1))
-    peaks = np.empty((len(seeds), steps + 1))
-    label = progress if isinstance(progress, str) else type(policy).__name__
-    bar = tqdm(total=len(seeds) * steps, desc=label, unit="step", disable=not progress, leave=False)
-    for start in range(0, len(seeds), batch_size):
-        chunk = seeds[start : start + batch_size]
-        sim = CoverageSim(config, n_envs=len(chunk))
-        sim.reset(seeds=chunk.tolist())
-        policy.reset_batch(sim)
-        rows = slice(start, start + len(chunk))
-        rewards[rows, 0], peaks[rows, 0] = sim.reward, sim.peaks_covered()
-        for t in range(1, steps + 1):
-            sim.step(policy.act_batch(sim))
-            rewards[rows, t], peaks[rows, t] = sim.reward, sim.peaks_covered()
-            bar.update(len(chunk))
-    bar.close()
-    return Evaluation(seeds, rewards, peaks)
+    """Run `policy` for one episode per seed over batches of `batch_size` environments; `progress`
+    as in `policies.rollout.rollout`."""
+    arrays = rollout(policy, config, seeds, record=("reward", "peaks"), batch_size=batch_size, progress=progress)
+    return Evaluation(arrays["seeds"], arrays["reward"], arrays["peaks"])
 
 
 def evaluate_env(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> Evaluation:
@@ -103,15 +86,3 @@ def evaluate_env(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> E
             rewards[e, t], peaks[e, t] = env.coverage_reward, env.peaks_covered()
     return Evaluation(seeds, rewards, peaks)
 
-
-def trajectories(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray, CoverageSim]:
-    """Positions (E, T + 1, N, 2) and J (E, T + 1) of one episode per seed, and the final sim."""
-    sim = CoverageSim(config, n_envs=len(seeds))
-    sim.reset(seeds=list(seeds))
-    policy.reset_batch(sim)
-    positions, rewards = [sim.positions.copy()], [sim.reward.copy()]
-    for _ in range(config.max_cycles):
-        sim.step(policy.act_batch(sim))
-        positions.append(sim.positions.copy())
-        rewards.append(sim.reward.copy())
-    return np.stack(positions, axis=1), np.stack(rewards, axis=1), sim

@@ -19,11 +19,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from benchmarks.evaluate import trajectories
 from coverage_env.cli import nonnegative_int, positive_float, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.seeds import VALIDATION
 from coverage_env.sim import peaks_sensed
+from policies.rollout import rollout
 
 _MOVING = 1e-3
 
@@ -54,8 +54,9 @@ def explore(policy: Any, config: CoverageConfig, seeds: Sequence[int]) -> Explor
     """Run `policy` (batched protocol) for one episode per seed and record its exploration."""
     if config.density is not None:
         raise ValueError("explore needs mixture peaks; this config has a user density raster")
-    positions, rewards, sim = trajectories(policy, config, seeds)
-    sensed = peaks_sensed(sim.means[:, None], positions, config.sensing_radius)  # (E, T + 1, K)
+    episodes = rollout(policy, config, seeds, record=("positions", "reward", "means"))
+    positions, rewards = episodes["positions"], episodes["reward"]
+    sensed = peaks_sensed(episodes["means"][:, None], positions, config.sensing_radius)  # (E, T + 1, K)
     ever_sensed, covered = sensed.any(axis=1), sensed[:, -1]
     moves = np.diff(positions, axis=1)
     lengths = np.linalg.norm(moves, axis=-1)

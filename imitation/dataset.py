@@ -56,7 +56,8 @@ import coverage_env
 from coverage_env.config import CoverageConfig
 from coverage_env.domain import Domain
 from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
-from coverage_env.sim import CoverageSim, area_offsets
+from coverage_env.sim import area_offsets
+from policies.rollout import rollout as batched_rollout
 
 MANIFEST = "manifest.json"
 ARRAYS = ("features", "adjacency", "positions", "actions", "seeds")
@@ -94,33 +95,23 @@ def rollout(
     labeler: Any,
     driver: Any | None = None,
 ) -> dict[str, np.ndarray]:
-    """Run one episode per seed in a batched sim and record states and `labeler`'s actions.
+    """Run one episode per seed in a batched sim and record states and `labeler`'s actions: the
+    arrays of a shard (see the module docstring), from `policies.rollout.rollout`.
 
     The robots are driven by `driver` (default: the labeler itself, i.e. expert rollouts); with a
     learned `driver` this is DAgger's data collection: the states the learner visits, labelled by
     the expert. Both follow the policy protocol (`reset_batch`, `act_batch`).
     """
-    sim = CoverageSim(config, n_envs=len(seeds))
-    sim.reset(seeds=list(seeds))
-    labeler.reset_batch(sim)
-    if driver is not None:
-        driver.reset_batch(sim)
-    e, t, n = len(seeds), config.max_cycles, config.n_robots
-    record = {
-        "features": np.empty((e, t, n, 3), np.float32),
-        "adjacency": np.empty((e, t, n, n), np.bool_),
-        "positions": np.empty((e, t, n, 2), np.float32),
-        "actions": np.empty((e, t, n, 2), np.float32),
-        "seeds": np.asarray(seeds, dtype=np.int64),
+    arrays = batched_rollout(labeler if driver is None else driver, config, seeds, labeler=labeler,
+                             record=("features", "adjacency", "positions", "actions"))
+    # The states t = 0 .. T - 1, each with its label (the rollout also records the last one, t = T).
+    return {
+        "features": arrays["features"][:, :-1].copy(),
+        "adjacency": arrays["adjacency"][:, :-1].copy(),
+        "positions": arrays["positions"][:, :-1].astype(np.float32),
+        "actions": arrays["actions"],
+        "seeds": arrays["seeds"],
     }
-    for step in range(t):
-        record["features"][:, step] = sim.features()
-        record["adjacency"][:, step] = sim.moments.adjacency
-        record["positions"][:, step] = sim.positions
-        labels = labeler.act_batch(sim)
-        record["actions"][:, step] = labels
-        sim.step(labels if driver is None else driver.act_batch(sim))
-    return record
 
 
 def write_shard(folder: Path, spec: ShardSpec, arrays: dict[str, np.ndarray]) -> str:

@@ -28,6 +28,9 @@ from coverage_env.sim import CoverageSim
 from policies.base import limit_speed
 from policies.lloyd import lloyd_descent
 
+#: M, the expert's random starts unless told otherwise (`ExpertPolicy`'s default; the paper's 16).
+N_RUNS = 16
+
 
 @dataclass(frozen=True)
 class ExpertPlan:
@@ -54,7 +57,7 @@ class ExpertPolicy:
 
     def __init__(
         self,
-        n_runs: int = 16,
+        n_runs: int = N_RUNS,
         max_iterations: int = 100,
         tolerance: float = 1e-3,
         gain: float = 1.0,

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from benchmarks.__main__ import main
+from benchmarks.__main__ import COMMANDS, main
 from benchmarks.main import compare_to_baselines
 from coverage_env.config import CoverageConfig
 from policies.gnn import GNNPolicy, available_checkpoints
@@ -72,3 +74,26 @@ def test_comparison_intervals_bracket_the_estimate_shrink_with_more_episodes_and
         assert widths[1] < widths[0]
     assert 0.0 < rows[1]["gap_closed_mean_ci95"][0] < 0.35 < rows[1]["gap_closed_mean_ci95"][1] < 1.0
     assert compare_to_baselines(few) == compare_to_baselines(few)
+
+
+def _modules_loaded_by(argv: list[str]) -> tuple[str, set[str]]:
+    """The help `python -m benchmarks ARGV` prints, and the modules it loads (a fresh interpreter)."""
+    script = ("import sys\nfrom benchmarks.__main__ import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n"
+              "    pass\nprint('MODULES', *sorted(sys.modules))")
+    printed = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, check=True).stdout
+    text, _, modules = printed.rpartition("MODULES ")
+    return text, set(modules.split())
+
+
+def test_help_lists_every_command_and_loads_none_of_them():
+    text, modules = _modules_loaded_by(["--help"])
+    for name in COMMANDS:
+        assert f"    {name} " in text
+    assert not {module for module, _ in COMMANDS.values()} & modules
+    assert "torch" not in modules
+
+
+def test_a_command_loads_only_its_own_module_and_has_its_arguments():
+    text, modules = _modules_loaded_by(["calibrate", "--help"])
+    assert "--spreads" in text and COMMANDS["calibrate"][1] in " ".join(text.split())
+    assert {module for module, _ in COMMANDS.values()} & modules == {"benchmarks.calibrate"}

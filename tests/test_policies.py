@@ -1,4 +1,4 @@
-"""Lloyd and expert baselines, and the evaluation loop (issue: baselines)."""
+"""Lloyd and expert baselines, and the episode loops: `policies.rollout` and the evaluation (issue: baselines)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from coverage_env import CoverageEnv
 from coverage_env.config import CoverageConfig
 from coverage_env.sim import CoverageSim
 from policies import ExpertPolicy, LloydPolicy
+from policies.rollout import rollout
 
 
 def test_lloyd_full_information_reaches_a_centroidal_configuration_monotonically():
@@ -93,6 +94,46 @@ def test_pettingzoo_loop_and_batched_path_agree(policy_factory):
     looped = evaluate_env(policy_factory(), config, seeds)
     np.testing.assert_allclose(batched.rewards, looped.rewards, rtol=1e-9)
     np.testing.assert_array_equal(batched.peaks, looped.peaks)
+
+
+def test_rollout_records_the_same_episodes_whatever_the_batch_size():
+    config = CoverageConfig(max_cycles=8)
+    names = ("reward", "peaks", "positions", "features", "adjacency", "actions", "means", "density")
+    whole = rollout(ExpertPolicy(n_runs=2), config, [3, 4, 5], record=names)
+    split = rollout(ExpertPolicy(n_runs=2), config, [3, 4, 5], record=names, batch_size=2)
+    assert whole.keys() == split.keys() == {*names, "seeds"}
+    for name in whole:
+        np.testing.assert_array_equal(whole[name], split[name], err_msg=name)
+    assert whole["positions"].shape == (3, 9, 10, 2) and whole["actions"].shape == (3, 8, 10, 2)
+    assert whole["features"].dtype == np.float32 and whole["adjacency"].dtype == np.bool_
+    np.testing.assert_array_equal(whole["reward"], evaluate(ExpertPolicy(n_runs=2), config, [3, 4, 5]).rewards)
+
+
+class StandStill:
+    def reset_batch(self, sim):
+        pass
+
+    def act_batch(self, sim):
+        return np.zeros_like(sim.positions)
+
+
+def test_rollout_labels_the_states_a_driver_visits_without_moving_a_robot():
+    config = CoverageConfig(max_cycles=4)
+    labelled = rollout(StandStill(), config, [6, 7], record=("positions", "actions"),
+                       labeler=ExpertPolicy(n_runs=2))
+    assert (labelled["positions"] == labelled["positions"][:, :1]).all()  # the driver stood still
+    sim = CoverageSim(config, n_envs=2)
+    sim.reset(seeds=[6, 7])
+    expert = ExpertPolicy(n_runs=2)
+    expert.reset_batch(sim)
+    for t in range(config.max_cycles):
+        np.testing.assert_array_equal(labelled["actions"][:, t], expert.act_batch(sim))
+    assert np.abs(labelled["actions"]).max() > 0
+
+
+def test_rollout_refuses_what_it_cannot_record():
+    with pytest.raises(ValueError, match="cannot record"):
+        rollout(LloydPolicy(), CoverageConfig(max_cycles=2), [0], record=("velocity",))
 
 
 def test_every_policy_starts_from_identical_conditions():
