@@ -33,6 +33,7 @@ from coverage_env.config import CoverageConfig
 from coverage_env.files import sha256_file, sha256_json, write_json_atomic
 from imitation.dataset import generate, load
 from imitation.train import TrainConfig, checkpoint_metadata, train_bc
+from policies.expert import N_RUNS
 from policies.gnn import GNNConfig, GNNPolicy, save_checkpoint
 
 
@@ -46,16 +47,12 @@ class TrainingSizes:
     """Seed of the first training episode (keep the range apart from the evaluation seeds)."""
     shard_size: int = 50
     """Episodes per dataset shard (the unit of resumption)."""
-    expert_runs: int = 16
+    expert_runs: int = N_RUNS
     """M, random restarts of the clairvoyant expert."""
     expert_iterations: int | None = None
     """Lloyd iterations per expert restart (None: `ExpertPolicy`'s default)."""
-    epochs: int = 40
-    """Behaviour-cloning epochs (the best-validation epoch is kept)."""
-    batch_size: int = 256
-    """Graphs (time steps) per gradient step."""
-    lr: float = 1e-3
-    """Adam learning rate."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """Behaviour-cloning settings (default: `TrainConfig`'s)."""
     workers: int | None = None
     """Processes generating the dataset (None: all cores)."""
 
@@ -65,10 +62,6 @@ class TrainingSizes:
         if self.expert_iterations is not None:
             kwargs["max_iterations"] = self.expert_iterations
         return kwargs
-
-    def train_config(self) -> TrainConfig:
-        return TrainConfig(epochs=self.epochs, batch_size=self.batch_size, lr=self.lr)
-
 
 @dataclass(frozen=True)
 class ModelSpec:
@@ -104,7 +97,7 @@ class ModelSpec:
         return {
             "data": self.data_fields(),
             "architecture": self.architecture().to_dict(),
-            "training": dataclasses.asdict(self.sizes.train_config()),
+            "training": dataclasses.asdict(self.sizes.train),
         }
 
     @property
@@ -224,7 +217,7 @@ class ModelCache:
     def _train(self, spec: ModelSpec, path: Path) -> GNNPolicy:
         folder = self._dataset(spec)
         data = load(folder)
-        train = spec.sizes.train_config()
+        train = spec.sizes.train
         print(f"[models] {spec.tag}: behaviour cloning, {train.epochs} epochs on {len(data['seeds'])} episodes",
               flush=True)
         result = train_bc(data, spec.architecture(), train, log_csv=path.with_suffix(".log.csv"),

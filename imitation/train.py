@@ -24,8 +24,8 @@ import torch
 from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig, is_real
-from coverage_env.sim import CoverageSim
 from policies.gnn import CoverageGNN, GNNConfig, shift_operator
+from policies.rollout import rollout
 
 SCHEDULES = ("constant", "cosine")
 # Samples whose shift operators are computed at once (bounds the float64 temporaries).
@@ -36,7 +36,7 @@ class TrainingDiverged(RuntimeError):
     """Training produced a NaN or inf loss or weight; the message names the epoch (and step)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainConfig:
     """Hyperparameters of behaviour cloning."""
 
@@ -248,12 +248,7 @@ def _mse(model: CoverageGNN, features, shift, labels) -> torch.Tensor:
 
 def final_rewards(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> np.ndarray:
     """(len(seeds),) coverage reward J at the end of one episode per seed, driven by `policy`."""
-    sim = CoverageSim(env_config, n_envs=len(seeds))
-    sim.reset(seeds=list(seeds))
-    policy.reset_batch(sim)
-    while not sim.truncated().all():
-        sim.step(policy.act_batch(sim))
-    return np.array(sim.reward, dtype=np.float64)
+    return rollout(policy, env_config, seeds, record=("reward",))["reward"][:, -1]
 
 
 def final_reward(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> float:

@@ -15,6 +15,7 @@ pytest.importorskip("pygame")
 
 from benchmarks.__main__ import main
 from benchmarks.models import ModelCache, ModelSpec, TrainingSizes
+from imitation.train import TrainConfig
 from coverage_env.config import CoverageConfig
 from policies.gnn import CoverageGNN, GNNConfig, save_checkpoint
 
@@ -88,8 +89,8 @@ def test_model_cache_uses_a_matching_shipped_checkpoint_only(tmp_path):
     assert ablated.action_gain == 6.0 and not ablated.communication  # the model's own gain by default
     assert model.policy_copy(action_gain=1.0).action_gain == 1.0
 
-    sizes = TrainingSizes(episodes=2, shard_size=2, expert_runs=1, expert_iterations=5, epochs=1, batch_size=8,
-                          workers=1)
+    sizes = TrainingSizes(episodes=2, shard_size=2, expert_runs=1, expert_iterations=5, workers=1,
+                          train=TrainConfig(epochs=1, batch_size=8))
     other = config.replace(n_robots=4)  # the shipped model was trained for N = 10: train instead
     model = cache.resolve(ModelSpec(env=other, k_hops=2, sizes=sizes, shipped="paper-k2"))
     assert model.source == "trained" and "not usable" in model.note

@@ -50,7 +50,7 @@ def context_from_args(args: argparse.Namespace) -> Context:
     if args.train_episodes is not None:
         changes["episodes"] = args.train_episodes
     if args.epochs is not None:
-        changes["epochs"] = args.epochs
+        changes["train"] = dataclasses.replace(mode.sizes.train, epochs=args.epochs)
     if args.workers is not None:
         changes["workers"] = args.workers
     if changes:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from benchmarks.models import TrainingSizes
+from imitation.train import TrainConfig
 from policies.expert import N_RUNS
 
 
@@ -27,11 +28,12 @@ class Mode:
 
 
 MODES = {
-    "full": Mode("full", 100, TrainingSizes(episodes=2000, epochs=40, batch_size=256, lr=1e-3, expert_runs=N_RUNS)),
-    "quick": Mode("quick", 20, TrainingSizes(episodes=120, epochs=12, batch_size=256, lr=1e-3, expert_runs=8),
+    "full": Mode("full", 100, TrainingSizes(episodes=2000, train=TrainConfig(epochs=40, batch_size=256, lr=1e-3))),
+    "quick": Mode("quick", 20, TrainingSizes(episodes=120, expert_runs=8,
+                                             train=TrainConfig(epochs=12, batch_size=256, lr=1e-3)),
                   candidates=5),
-    "tiny": Mode("tiny", 2, TrainingSizes(episodes=4, shard_size=4, epochs=1, batch_size=32, lr=1e-3, expert_runs=2,
-                                          expert_iterations=20, workers=1),
+    "tiny": Mode("tiny", 2, TrainingSizes(episodes=4, shard_size=4, expert_runs=2, expert_iterations=20, workers=1,
+                                          train=TrainConfig(epochs=1, batch_size=32, lr=1e-3)),
                  max_cycles=6, candidates=2, expert=(("n_runs", 2), ("max_iterations", 20)), use_shipped=False),
 }
 
