@@ -30,6 +30,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from coverage_env.config import CoverageConfig
 from coverage_env.extras import require
 from coverage_env.files import atomic_write, jsonable
 from policies.gnn.config import GNNConfig
@@ -115,6 +116,9 @@ def save_checkpoint(
 
 
 def _config_mismatches(expected: Mapping[str, Any], stored: Mapping[str, Any]) -> list[str]:
+    """What differs between the `expected` env config and the `stored` one. The caller completes
+    `stored` with `CoverageConfig`'s defaults: a field newer than the checkpoint has its default,
+    which keeps the behaviour the model was trained with."""
     problems = []
     for key, want in expected.items():
         if key not in stored:
@@ -208,7 +212,7 @@ def load_checkpoint(
         expected = jsonable(expected_config)
         if not isinstance(expected, Mapping):
             raise ValueError(f"expected_config must be a CoverageConfig or a mapping, got {type(expected_config).__name__}")
-        problems = _config_mismatches(expected, metadata["env_config"])
+        problems = _config_mismatches(expected, {**CoverageConfig().to_json(), **metadata["env_config"]})
         if problems:
             raise ValueError(f"{path}: env config mismatch: " + "; ".join(problems))
     return model, metadata
