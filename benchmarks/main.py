@@ -12,7 +12,6 @@ with a 95 % confidence interval from a paired bootstrap over the episodes; write
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from benchmarks.evaluate import evaluate
 from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
+from coverage_env.files import write_json_atomic
 from coverage_env.seeds import TEST
 from policies import ExpertPolicy, LloydPolicy
 
@@ -59,10 +59,35 @@ def run(args: argparse.Namespace) -> None:
         print(f"{name}: beats Lloyd in {_percent(row, 'beats_lloyd', 0)} of episodes; closes "
               f"{_percent(row, 'gap_closed_mean', 1)} of the mean and {_percent(row, 'gap_closed_median', 1)} "
               f"of the median Lloyd -> expert gap (95 % bootstrap intervals)")
-    (args.out / "comparison.json").write_text(json.dumps(comparison, indent=2))
+    write_json_atomic(args.out / "comparison.json", comparison)
+    command = f"python -m benchmarks main --trials {args.trials} --first-seed {args.first_seed} --out {args.out}"
+    (args.out / "results.md").write_text(results_markdown(results, comparison, seeds, command))
     picture = args.out / "episode.png"
     draw_episode(policies, config, args.first_seed, picture)
-    print(f"wrote {picture}")
+    print(f"wrote {args.out / 'results.md'}, {picture}")
+
+
+#: The paper's figures (Sec. V-B, Experiment 1; given in the text, not in a table): mean final J
+#: and peaks covered. Its expert's J is only said to be above -1.
+PAPER_FIGURES = {"Lloyd": "−65.2, 45 %", "GNN (K=2)": "−14.3, 65 %", "Expert": "> −1"}
+
+
+def results_markdown(results: dict, comparison: dict, seeds: range, command: str) -> str:
+    """The main job's table as Markdown: per controller mean / median final J, peaks covered, and
+    for the learned ones the share of episodes beating Lloyd and the gap closed (mean / median)
+    with their 95 % intervals, beside the paper's figures."""
+    lines = [f"Paper config, {len(seeds)} episodes (seeds {seeds.start:,}–{seeds.stop - 1:,}); written by `{command}`.",
+             "", "| controller | mean J | median J | peaks covered | beats Lloyd | gap closed, mean / median "
+             "| paper: mean J, peaks |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, result in results.items():
+        summary = result.summary()
+        row = comparison.get(name)
+        beats = _percent(row, "beats_lloyd", 0) if row else ""
+        gap = f"{_percent(row, 'gap_closed_mean', 1)} / {_percent(row, 'gap_closed_median', 1)}" if row else ""
+        lines.append(f"| {name} | {summary['mean_final_reward']:.2f} | {summary['median_final_reward']:.2f} | "
+                     f"{100 * summary['mean_final_peaks_covered']:.1f} % | {beats} | {gap} | "
+                     f"{PAPER_FIGURES.get(name, '')} |")
+    return "\n".join(lines) + "\n"
 
 
 def compare_to_baselines(results: dict, resamples: int = 9999, seed: int = 0) -> dict:

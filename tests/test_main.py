@@ -38,6 +38,11 @@ def test_main_job_writes_table_comparison_and_pictures(tmp_path, capsys):
             assert low <= row[figure] <= high
     for name in ("summary.json", "final.csv", "reward_vs_time.png", "episode.png"):
         assert (tmp_path / name).stat().st_size > 0
+    table = (tmp_path / "results.md").read_text()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for name, row in summary.items():
+        assert f"| {name} | {row['mean_final_reward']:.2f} |" in table
+    assert f"--trials 2 --first-seed 10000 --out {tmp_path}" in table
 
 
 def _results(final, lloyd, expert) -> dict:
