@@ -19,8 +19,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from coverage_env.cli import nonnegative_int, positive_float, positive_int
+from coverage_env.cli import nonnegative_int, output_file, positive_float, positive_int
 from coverage_env.config import CoverageConfig
+from coverage_env.files import write_json_atomic
 from coverage_env.seeds import VALIDATION
 from coverage_env.sim import peaks_sensed
 from policies.rollout import rollout
@@ -97,6 +98,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a GNN's action gain (default: the one stored in its checkpoint)")
     parser.add_argument("--episodes", type=positive_int, default=1000, help="episodes (default 1000)")
     parser.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seed of the first episode")
+    parser.add_argument("--out", type=output_file(".json"), default=None,
+                        help="also write the printed figures to this JSON file")
 
 
 def make_policy(name: str, action_gain: float | None) -> Any:
@@ -122,6 +125,16 @@ def run(args: argparse.Namespace) -> None:
     print(f"per robot: path {record.path_length.mean():.2f}, net displacement {record.net_displacement.mean():.2f}, "
           f"reversing moves {100 * np.nanmean(record.reversals):.1f} %")
     print(f"{'never sensed':>12} {'episodes':>9} {'mean J':>9} {'cost share':>11}")
-    for row in cost_by_unsensed_peaks(record):
+    split = cost_by_unsensed_peaks(record)
+    for row in split:
         print(f"{row['never_sensed']:>12} {row['episodes']:>9} {row['mean_final_reward']:>9.2f} "
               f"{100 * row['cost_share']:>10.1f} %")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(args.out, {
+            "policy": args.policy, "action_gain": args.action_gain, "seeds": [seeds.start, seeds.stop - 1],
+            "mean_final_reward": record.final_rewards.mean(), "never_sensed": record.never_sensed.mean(),
+            "sensed_then_left": record.sensed_then_left.mean(), "path_length": record.path_length.mean(),
+            "net_displacement": record.net_displacement.mean(), "reversals": np.nanmean(record.reversals),
+            "cost_by_unsensed_peaks": split,
+        })
