@@ -31,6 +31,8 @@ COMMANDS = {
     "exp4": ("benchmarks.experiments", "Experiment 4: GNNs trained with N in {5,10,20,30}, tested on each (heatmap)"),
     "qualitative": ("benchmarks.experiments", "trajectory figures (paper Fig. 7) and episode GIFs"),
     "all": ("benchmarks.experiments", "every paper experiment (exp1-4, qualitative), sharing models"),
+    "coveragecontrol": ("benchmarks.coveragecontrol",
+                        "the CVT baselines on coverage_env/CoverageControl-v0's saved test set, normalized cost"),
 }
 
 

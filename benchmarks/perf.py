@@ -184,6 +184,51 @@ def gnn_inference_100_actions_per_second(repeats: int) -> tuple[float, str]:
     return _gnn_actions_per_second(repeats, 100)
 
 
+def _coveragecontrol_step_ms(repeats: int, batch: int) -> float:
+    """Median ms of one `CoverageSim.step` of coverage_env/CoverageControl-v0 (1024², N = 32, square
+    sensor, explored maps and their features, comm-range graph) plus its map observations
+    (``obs_mode="maps"``), for `batch` worlds."""
+    sim = CoverageSim(CoverageConfig.coveragecontrol(obs_mode="maps"), n_envs=batch)
+    sim.reset(seeds=list(range(batch)))
+    rng = np.random.default_rng(0)
+    actions = [rng.normal(size=(batch, 32, 2)) * 5.0 for _ in range(8)]
+
+    def steps() -> None:
+        for action in actions:
+            sim.step(action)
+            sim.features()
+            sim.map_observations()
+
+    return 1e3 * median_seconds(steps, repeats) / len(actions)
+
+
+def coveragecontrol_step_1_ms(repeats: int) -> tuple[float, str]:
+    return (_coveragecontrol_step_ms(repeats, 1),
+            "ms per step, CoverageControl-v0, B=1, N=32, memory, features and map observations")
+
+
+def coveragecontrol_step_16_ms(repeats: int) -> tuple[float, str]:
+    return (_coveragecontrol_step_ms(repeats, 16) / 16,
+            "ms per env-step, CoverageControl-v0, B=16, N=32, memory, features and map observations")
+
+
+def coveragecontrol_state_bytes(repeats: int) -> tuple[float, str]:
+    """Explored-map state per env after a 600-step DecentralizedCVT episode (the runs grow as
+    robots cross their old windows)."""
+    from policies import DecentralizedCVT
+
+    sim = CoverageSim(CoverageConfig.coveragecontrol(), n_envs=1)
+    sim.reset(seeds=[0])
+    policy = DecentralizedCVT()
+    policy.reset_batch(sim)
+    while not sim.truncated().all():
+        sim.step(policy.act_batch(sim))
+    sizes = sim.state_bytes()
+    explored = sum(sizes[k] for k in ("explored", "explored_counts", "union_explored", "union_counts"))
+    return float(explored), (f"bytes of explored-map state per env after 600 steps (float32 maps: "
+                             f"{32 * 1024 * 1024 * 4:,}; all state {sum(sizes.values()):,} B)")
+
+
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "env_step": env_steps_per_second,
     "sim_batched": sim_robot_steps_per_second,
@@ -195,6 +240,9 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "bc_training_256": bc_training_batch_256_samples_per_second,
     "gnn_inference_1": gnn_inference_1_actions_per_second,
     "gnn_inference_100": gnn_inference_100_actions_per_second,
+    "coveragecontrol_step_1": coveragecontrol_step_1_ms,
+    "coveragecontrol_step_16": coveragecontrol_step_16_ms,
+    "coveragecontrol_state": coveragecontrol_state_bytes,
 }
 
 

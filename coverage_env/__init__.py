@@ -9,6 +9,11 @@ Importing the package registers ``coverage_env/Coverage-v0`` with both libraries
 >>> vec = gymnasium.make_vec("coverage_env/Coverage-v0", num_envs=8)  # native batched
 
 ``coverage_env.parallel_env(**fields)`` builds a `CoverageEnv` directly.
+
+It also registers ``coverage_env/CoverageControl-v0``, the large-world task of CoverageControl
+1.3.1 (1024 x 1024, 32 robots, square sensor, explored maps, communication range 128; see
+`coverage_env.coveragecontrol`), with the same four entry points: its keyword arguments are
+`CoverageConfig.coveragecontrol()`'s fields, and keywords given to ``make`` override them.
 """
 
 from __future__ import annotations
@@ -26,19 +31,25 @@ __version__ = "0.1.0"
 __all__ = ["CoverageConfig", "CoverageEnv", "CoverageSim", "Domain", "Oracle", "env", "parallel_env", "raw_env"]
 
 ENV_ID = "coverage_env/Coverage-v0"
+COVERAGECONTROL_ID = "coverage_env/CoverageControl-v0"
 
 
 def _register() -> None:
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=ENV_ID,
-            entry_point="coverage_env.centralized:CoverageGymEnv",
-            vector_entry_point="coverage_env.centralized:CoverageVectorEnv",
-        )
-    for kind, entry_point in (("parallel", "coverage_env.coverage_v0:parallel_env"), ("aec", "coverage_env.coverage_v0:env")):
-        registry = pettingzoo.parallel_registry if kind == "parallel" else pettingzoo.aec_registry
-        if ENV_ID not in registry:
-            pettingzoo.register(kind, ENV_ID, entry_point=entry_point)
+    from coverage_env.coveragecontrol import coveragecontrol_fields
+
+    for env_id, kwargs in ((ENV_ID, None), (COVERAGECONTROL_ID, coveragecontrol_fields())):
+        if env_id not in gymnasium.registry:
+            gymnasium.register(
+                id=env_id,
+                entry_point="coverage_env.centralized:CoverageGymEnv",
+                vector_entry_point="coverage_env.centralized:CoverageVectorEnv",
+                kwargs=kwargs or {},
+            )
+        for kind, entry_point in (("parallel", "coverage_env.coverage_v0:parallel_env"),
+                                  ("aec", "coverage_env.coverage_v0:env")):
+            registry = pettingzoo.parallel_registry if kind == "parallel" else pettingzoo.aec_registry
+            if env_id not in registry:
+                pettingzoo.register(kind, env_id, entry_point=entry_point, kwargs=kwargs)
 
 
 _register()

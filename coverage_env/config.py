@@ -20,7 +20,12 @@ from coverage_env.files import jsonable
 CALIBRATED_INIT_SPREAD = 4.5
 
 REWARD_MODES = ("coverage", "delta")
-OBS_MODES = ("paper", "dict")
+OBS_MODES = ("paper", "dict", "maps")
+SENSORS = ("disk", "square")
+#: Fields added after the paper config (issue 14); `CoverageConfig.to_json` omits them at their defaults.
+LATER_FIELDS = ("comm_radius", "sensor", "sensor_size", "memory", "unknown_importance", "local_map_size",
+                "peak_range", "truncation", "obs_map_size", "start")
+STARTS = ("cluster", "uniform")
 
 
 @dataclass(frozen=True)
@@ -69,13 +74,77 @@ class CoverageConfig:
     """``"coverage"``: reward J(p_t) each step; ``"delta"``: J(p_t) - J(p_{t-1})."""
 
     obs_mode: str = "paper"
-    """``"paper"``: Box(3) [p - c, m]; ``"dict"``: those features plus neighbour displacements."""
+    """``"paper"``: Box(3) [p - c, m]; ``"dict"``: those features plus neighbour displacements;
+    ``"maps"`` (needs `memory` and `local_map_size`): those features plus LPAC's perception input,
+    four `obs_map_size`² channels (explored local map, the neighbours within `comm_radius` as
+    relative x and y, the boundary); see `coverage_env.env.CoverageEnv`."""
 
     max_neighbours: int = 6
     """Number of neighbour slots in ``obs_mode="dict"`` observations (nearest neighbours first)."""
 
     edge_scale: float | None = None
     """Constant C of the edge weights w_ij = C ||p_i - p_j||; `None` means sqrt(N / area)."""
+
+    comm_radius: float = math.inf
+    """Communication range R: the graph keeps only the Voronoi neighbours i, j with
+    ||p_i - p_j|| < R, everywhere the graph is used (`graph()`, infos, dict observations, GNN
+    inputs, `sim.moments.adjacency`). `math.inf` (default, the paper's) keeps every Voronoi
+    neighbour. The strict inequality is CoverageControl's (``relative_pos.norm() <
+    pCommunicationRange`` in ``algorithms/decentralized_cvt.h``)."""
+
+    sensor: str = "disk"
+    """Sensing footprint A_i: ``"disk"`` (default, the paper's) of radius `sensing_radius`, or
+    ``"square"``, CoverageControl's axis-aligned window of side `sensor_size` centred on the
+    robot (``pSensorSize``, "Assuming square sensor FOV", ``parameters.h``). With ``"square"``,
+    m_i and c_i are those of V_i ∩ square and "peaks covered" counts peaks inside some robot's
+    window; `sensing_radius` is then unused."""
+
+    sensor_size: float | None = None
+    """Side of the square sensor window (``sensor="square"`` only, where it is required; `None`
+    otherwise). With `memory` it must be an even number of pixels, as CoverageControl requires
+    ("NOTE: Needs to be even", ``pSensorSize``)."""
+
+    memory: bool = False
+    """Whether every robot keeps an explored map (CoverageControl's robot map): the density it has
+    sensed so far, `unknown_importance` elsewhere. Sensing marks the pixels of CoverageControl's
+    window (``MapUtils::ComputeOffsets``: the `sensor_size` / `resolution` pixels around the grid
+    point nearest the robot, clipped to the map) at reset and after every step. With memory the
+    features [p - c, m] are computed on the robot's own explored map over its local Voronoi cell
+    (the robots within `comm_radius`, clipped to the `local_map_size` window): CoverageControl's
+    DecentralizedCVT. Needs the rectangular domain and ``sensor="square"``."""
+
+    unknown_importance: float = 0.0
+    """Value of an unexplored pixel in a robot's explored map, as a fraction of the density's
+    largest pixel value (CoverageControl's ``pUnknownImportance``: "fraction of the largest
+    importance of a grid cell"). CoverageControl applies it only with
+    ``pRobotMapUseUnknownImportance = true``; its default (false) leaves unexplored pixels at 0,
+    which is this default. Used with `memory` only."""
+
+    local_map_size: float | None = None
+    """Side of the window, centred on the robot's nearest grid point, that bounds the local
+    Voronoi cell of the memory features (CoverageControl's ``pLocalMapSize``, in world units
+    here: pixels x `resolution`); an even number of pixels. `None`: the whole domain."""
+
+    peak_range: tuple[float, float] | None = None
+    """`None` (default, the paper's): equal peak weights, density evaluated at pixel centres.
+    A pair (low, high): CoverageControl's features (``CoverageSystem`` constructor,
+    ``coverage_system.cpp``): each Gaussian's scale uniform in [low, high] (``pMinPeak``,
+    ``pMaxPeak``), each pixel the scaled Gaussian's probability integrated over the pixel (the
+    erfc form of ``WorldIDF::ComputeImportanceBND``), summed over the features whose
+    standardized distance to the pixel's midpoint is <= `truncation`."""
+
+    truncation: float = math.inf
+    """k of CoverageControl's truncation at k·σ (``pTruncationBND``); `peak_range` must be set for
+    a finite value."""
+
+    obs_map_size: int = 32
+    """Side, in cells, of the pooled map channels of ``obs_mode="maps"`` (LPAC's ``CNNMapSize = 32``,
+    ``params/eval.toml``); `local_map_size` must be a whole multiple of it in pixels."""
+
+    start: str = "cluster"
+    """``"cluster"`` (default, the paper's): the `init_spread` disk start. ``"uniform"``: every
+    robot uniform in the domain, CoverageControl's start (``env_point_dist`` over
+    [0, ``pRobotInitDist``]² with ``pRobotInitDist`` = the world's side)."""
 
     def __post_init__(self) -> None:
         def fail(name: str, value: Any, why: str) -> None:
@@ -107,7 +176,58 @@ class CoverageConfig:
         if self.obs_mode == "dict" and self.max_neighbours < 1:
             fail("max_neighbours", self.max_neighbours, 'must be >= 1 with obs_mode="dict"')
         object.__setattr__(self, "sigma_range", (float(low), float(high)))
+        self._check_coveragecontrol_fields(fail)
         self._check_domain_and_density(fail)
+
+    def _check_coveragecontrol_fields(self, fail: Any) -> None:
+        """Validate the fields added for CoverageControl's task (comm range, square sensor,
+        memory, its density and start)."""
+        if not is_real(self.comm_radius) or math.isnan(self.comm_radius) or not self.comm_radius > 0:
+            fail("comm_radius", self.comm_radius, "must be a number > 0 (math.inf allowed)")
+        if self.sensor not in SENSORS:
+            fail("sensor", self.sensor, f"must be one of {SENSORS}")
+        if self.sensor == "square":
+            if (self.sensor_size is None or not is_real(self.sensor_size) or not math.isfinite(self.sensor_size)
+                    or not self.sensor_size > 0):
+                fail("sensor_size", self.sensor_size, 'must be a finite number > 0 with sensor="square"')
+        elif self.sensor_size is not None:
+            fail("sensor_size", self.sensor_size, 'must be None with sensor="disk" (use sensing_radius)')
+        if not isinstance(self.memory, (bool, np.bool_)):
+            fail("memory", self.memory, "must be True or False")
+        if not is_real(self.unknown_importance) or not math.isfinite(self.unknown_importance) or self.unknown_importance < 0:
+            fail("unknown_importance", self.unknown_importance, "must be a finite number >= 0")
+        if self.local_map_size is not None and (
+            not is_real(self.local_map_size) or not math.isfinite(self.local_map_size) or not self.local_map_size > 0
+        ):
+            fail("local_map_size", self.local_map_size, "must be None or a finite number > 0")
+        if self.memory:
+            if self.domain is not None:
+                fail("memory", self.memory, "explored maps need the rectangular domain (domain=None)")
+            if self.sensor != "square":
+                fail("memory", self.memory, 'explored maps need sensor="square" (CoverageControl\'s window)')
+            for name in ("sensor_size", "local_map_size"):
+                value = getattr(self, name)
+                if value is not None and not _even_pixels(value, self.resolution):
+                    fail(name, value, f"must be an even number of pixels (resolution {self.resolution}) with memory")
+        if self.peak_range is not None:
+            low, high = _pair(self.peak_range, "peak_range")
+            if not (0 < low <= high and math.isfinite(high)):
+                fail("peak_range", self.peak_range, "must be None or (low, high) with 0 < low <= high < inf")
+            object.__setattr__(self, "peak_range", (low, high))
+        if not is_real(self.truncation) or math.isnan(self.truncation) or not self.truncation > 0:
+            fail("truncation", self.truncation, "must be a number > 0 (math.inf: no truncation)")
+        if math.isfinite(self.truncation) and self.peak_range is None:
+            fail("truncation", self.truncation, "needs peak_range (CoverageControl's features); the paper's are untruncated")
+        if self.start not in STARTS:
+            fail("start", self.start, f"must be one of {STARTS}")
+        if not is_int(self.obs_map_size) or self.obs_map_size < 1:
+            fail("obs_map_size", self.obs_map_size, "must be an integer >= 1")
+        if self.obs_mode == "maps":
+            if not self.memory or self.local_map_size is None:
+                fail("obs_mode", self.obs_mode, '"maps" needs memory=True and a local_map_size')
+            pixels = round(self.local_map_size / self.resolution)
+            if pixels % self.obs_map_size:
+                fail("obs_map_size", self.obs_map_size, f"must divide local_map_size in pixels ({pixels})")
 
     def _check_domain_and_density(self, fail: Any) -> None:
         """Rasterize the domain (and normalize the density) once, so that an empty, malformed,
@@ -129,6 +249,15 @@ class CoverageConfig:
                 fail("density", self.density, str(error))
 
     @classmethod
+    def coveragecontrol(cls, **changes: Any) -> "CoverageConfig":
+        """The config of ``coverage_env/CoverageControl-v0``: CoverageControl 1.3.1's
+        ``Parameters()`` defaults (see `coverage_env.coveragecontrol` for every value and its
+        source); `changes` override fields."""
+        from coverage_env.coveragecontrol import coveragecontrol_fields
+
+        return cls.from_kwargs(**{**coveragecontrol_fields(), **changes})
+
+    @classmethod
     def from_kwargs(cls, **kwargs: Any) -> "CoverageConfig":
         """Build a config from keyword arguments; an unknown keyword is a `ValueError`."""
         known = {f.name for f in dataclasses.fields(cls)}
@@ -146,15 +275,28 @@ class CoverageConfig:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     def to_json(self) -> dict[str, Any]:
-        """The fields as JSON-friendly values (arrays as nested lists, inf as the string "inf")."""
-        return jsonable(self.to_dict())
+        """The fields as JSON-friendly values (arrays as nested lists, inf as the string "inf").
+
+        The fields added for CoverageControl's task (`LATER_FIELDS`) are left out where they hold
+        their defaults, so that the paper config's JSON (in dataset manifests, checkpoint
+        metadata, cached results) is exactly what it was before they existed; `from_json` fills
+        them back in."""
+        data = self.to_dict()
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for name in LATER_FIELDS:
+            value = data[name]
+            if value is None or isinstance(value, (bool, str, int, float, tuple)):
+                if value == defaults[name] or (isinstance(value, float) and math.isinf(value) and math.isinf(defaults[name])):
+                    del data[name]
+        return jsonable(data)
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> "CoverageConfig":
         """Inverse of `to_json`."""
         data = dict(data)
-        if data.get("sensing_radius") == "inf":
-            data["sensing_radius"] = math.inf
+        for name in ("sensing_radius", "comm_radius", "truncation"):
+            if data.get(name) == "inf":
+                data[name] = math.inf
         if isinstance(data.get("domain"), dict):
             from coverage_env.domain import Domain
 
@@ -163,8 +305,9 @@ class CoverageConfig:
             data["domain"] = np.asarray(data["domain"], dtype=float)
         if data.get("density") is not None:
             data["density"] = np.asarray(data["density"], dtype=float)
-        if "sigma_range" in data:
-            data["sigma_range"] = tuple(data["sigma_range"])
+        for name in ("sigma_range", "peak_range"):
+            if data.get(name) is not None:
+                data[name] = tuple(data[name])
         return cls.from_kwargs(**data)
 
 
@@ -176,6 +319,12 @@ def is_real(value: Any) -> bool:
 def is_int(value: Any) -> bool:
     """An integer, Python or numpy, but not bool."""
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _even_pixels(value: float, resolution: float) -> bool:
+    """Whether `value` is an even whole number of pixels of side `resolution`."""
+    pixels = value / resolution
+    return abs(pixels - round(pixels)) <= 1e-9 * max(1.0, pixels) and round(pixels) % 2 == 0 and round(pixels) > 0
 
 
 def _pair(value: Any, name: str) -> tuple[float, float]:

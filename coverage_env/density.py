@@ -37,6 +37,52 @@ class GaussianMixture:
         sigmas = rng.uniform(sigma_range[0], sigma_range[1], size=n_peaks)
         return cls(means, sigmas, np.full(n_peaks, 1.0 / n_peaks))
 
+    @classmethod
+    def random_coveragecontrol(
+        cls, domain: Domain, n_peaks: int, sigma_range: tuple[float, float], peak_range: tuple[float, float],
+        rng: np.random.Generator,
+    ) -> "GaussianMixture":
+        """CoverageControl's random features (``CoverageSystem`` constructor, v1.3.1): means
+        uniform over the domain, σ uniform in `sigma_range`, each feature's scale (its "peak")
+        uniform in `peak_range`. `weights` holds the scales divided by their sum (the raster is
+        normalized anyway, so only their ratios matter)."""
+        means = domain.sample(rng, n_peaks)
+        sigmas = rng.uniform(sigma_range[0], sigma_range[1], size=n_peaks)
+        peaks = rng.uniform(peak_range[0], peak_range[1], size=n_peaks)
+        return cls(means, sigmas, peaks / peaks.sum())
+
+    def rasterize_integrated(self, domain: Domain, truncation: float) -> np.ndarray:
+        """The normalized raster (nx, ny) of CoverageControl's ``WorldIDF::GenerateMapCPU``: each
+        pixel holds Σ_k w_k ∫_pixel N(μ_k, σ_k² I), the sum over the features whose standardized
+        distance from the pixel's midpoint is <= `truncation` (``pTruncationBND``); the Gaussian
+        integral over the pixel is the product of two differences of normal CDFs (CoverageControl's
+        four ``IntegrateQuarterPlane`` erfc terms, in float64 here)."""
+        from scipy.special import ndtr
+
+        nx, ny = domain.shape
+        h = domain.resolution
+        x_edges = domain.origin[0] + np.arange(nx + 1) * h
+        y_edges = domain.origin[1] + np.arange(ny + 1) * h
+        raw = np.zeros((nx, ny))
+        for mean, sigma, weight in zip(self.means, self.sigmas, self.weights):
+            reach = truncation * sigma + h if np.isfinite(truncation) else np.inf
+            ix0 = max(0, int(np.floor((mean[0] - reach - x_edges[0]) / h))) if np.isfinite(reach) else 0
+            ix1 = min(nx, int(np.ceil((mean[0] + reach - x_edges[0]) / h))) if np.isfinite(reach) else nx
+            iy0 = max(0, int(np.floor((mean[1] - reach - y_edges[0]) / h))) if np.isfinite(reach) else 0
+            iy1 = min(ny, int(np.ceil((mean[1] + reach - y_edges[0]) / h))) if np.isfinite(reach) else ny
+            if ix0 >= ix1 or iy0 >= iy1:
+                continue
+            gx = np.diff(ndtr((x_edges[ix0 : ix1 + 1] - mean[0]) / sigma))
+            gy = np.diff(ndtr((y_edges[iy0 : iy1 + 1] - mean[1]) / sigma))
+            block = weight * gx[:, None] * gy[None, :]
+            if np.isfinite(truncation):
+                xc = 0.5 * (x_edges[ix0:ix1] + x_edges[ix0 + 1 : ix1 + 1])
+                yc = 0.5 * (y_edges[iy0:iy1] + y_edges[iy0 + 1 : iy1 + 1])
+                far = ((xc[:, None] - mean[0]) ** 2 + (yc[None, :] - mean[1]) ** 2) > (truncation * sigma) ** 2
+                block[far] = 0.0
+            raw[ix0:ix1, iy0:iy1] += block
+        return normalize(raw, domain)
+
     def rasterize(self, domain: Domain) -> np.ndarray:
         """The normalized density raster (nx, ny) of this mixture on `domain`."""
         nx, ny = domain.shape

@@ -51,6 +51,18 @@ class CoverageEnv(ParallelEnv):
     (Box(max_neighbours, 2), displacements p_j - p_i to the nearest Voronoi neighbours, zero
     padded) and "neighbour_mask" (MultiBinary(max_neighbours)).
 
+    `obs_mode="maps"` (with `memory`, e.g. ``coverage_env/CoverageControl-v0``): a `Dict` with
+    "features" and "maps", Box(4, obs_map_size, obs_map_size) float32, LPAC's perception input:
+    the explored local map (CoverageControl's units: the largest density pixel is 1), the
+    neighbours within `comm_radius` as relative x and y channels (Δ / comm_radius), and the
+    boundary; see `CoverageSim.map_observations`.
+
+    With `memory` (``coverage_env/CoverageControl-v0``) the features are those of the robot's
+    explored map over its local Voronoi cell (the robots within `comm_radius`, clipped to its
+    `local_map_size` window), CoverageControl's DecentralizedCVT goal; a cell without mass has
+    CoverageControl's fallback centroid (the mean of its polygon's vertices). With
+    ``sensor="square"`` the sensed cell is V_i ∩ the square of side `sensor_size`.
+
     `infos[agent]` holds "neighbours" (agent names), "displacements" ((deg, 2) p_j - p_i), "mass"
     and "centroid". `graph()` returns the whole Voronoi-neighbour (Delaunay) graph with edge weights
     C·||p_i - p_j||; `state()` the global state (all positions and features) in `state_space`.
@@ -74,7 +86,10 @@ class CoverageEnv(ParallelEnv):
     `CoverageEnv(render_mode=None, config=None, **fields)`: `fields` are `CoverageConfig` fields
     (`width`, `length`, `domain`, `resolution`, `n_robots`, `sensing_radius`, `max_speed`,
     `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `obs_mode`,
-    `max_neighbours`, `edge_scale`); an unknown or invalid one raises `ValueError`.
+    `max_neighbours`, `edge_scale`, `comm_radius`, `sensor`, `sensor_size`, `memory`,
+    `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown or
+    invalid one raises `ValueError`. With a finite `comm_radius` the graph (infos, dict
+    observations, `graph()`) keeps only Voronoi neighbours closer than it.
     `render_mode` is "rgb_array" or "human".
 
     ## Privileged Information
@@ -83,7 +98,9 @@ class CoverageEnv(ParallelEnv):
     decentralized read only observations and infos.
 
     ## Version History
-    * v0: initial release.
+    * v0: initial release. ``coverage_env/CoverageControl-v0``: this env with
+      `CoverageConfig.coveragecontrol()` (CoverageControl 1.3.1's task, see
+      `coverage_env.coveragecontrol`).
     """
 
     metadata = {"name": "coverage_v0", "render_modes": ["human", "rgb_array"], "render_fps": 8, "is_parallelizable": True}
@@ -128,6 +145,9 @@ class CoverageEnv(ParallelEnv):
         features = spaces.Box(low, high, dtype=np.float32)
         if self.config.obs_mode == "paper":
             return features
+        if self.config.obs_mode == "maps":
+            low, high = self.sim.map_bounds()
+            return spaces.Dict({"features": features, "maps": spaces.Box(low, high, dtype=np.float32)})
         k = self.config.max_neighbours
         x0, y0, x1, y1 = self.sim.domain.bounds
         reach = np.array([x1 - x0, y1 - y0], dtype=np.float32)
@@ -243,6 +263,10 @@ class CoverageEnv(ParallelEnv):
         features = self.sim.features()[0]
         if self.config.obs_mode == "paper":
             return dict(zip(self.possible_agents, features))
+        if self.config.obs_mode == "maps":
+            maps = self.sim.map_observations()[0]
+            return {agent: {"features": features[self._index[agent]], "maps": maps[self._index[agent]]}
+                    for agent in self.agents}
         k = self.config.max_neighbours
         adjacency = self.sim.moments.adjacency[0]
         positions = self.sim.positions[0]

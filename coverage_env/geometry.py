@@ -25,6 +25,15 @@ dropped: its moments would be differences of prefix sums below their rounding, i
 `lloyd_iterations` runs full-information Lloyd descent (p <- c(p), r = ∞) with the same two steps,
 each configuration in one compiled loop, for the expert's restarts.
 
+The sensor is a disk of radius r or (``square=True``, CoverageControl's window) the axis-aligned
+square of half side r: either is convex, so the cell ∩ sensor still meets each row in one interval.
+
+Explored maps (`explore`, `explored_moments`): a robot's explored set is a list of pixel runs per
+row; the moments of its map (φ where explored, a constant u elsewhere) over a row interval are the
+shared tables' integrals over the explored runs inside it plus u times the closed-form moments of
+the rest, so no per-robot tables are built. `explored_moments` also builds CoverageControl's local
+cell (the robots within a communication range, clipped to a window around the robot).
+
 Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
 integrals, independent of the raster's extent along y.
 
@@ -52,8 +61,10 @@ _ROW_SLACK = 1e-6
 # A row interval holding less than this fraction of its row's mass is below the rounding of the
 # prefix tables (its moments would be noise) and is dropped.
 _NEGLIGIBLE = 1e-12
-# N x rows from which one configuration alone is spread over threads.
-_LARGE_CONFIGURATION = 8192
+# N x rows from which one configuration alone is spread over threads: on the 2-core development
+# machine (shared, load ~7) one 1024-row configuration of 32 robots took 0.47 ms serial and
+# 12.9 ms spread over the threads (waking and joining them dominates).
+_LARGE_CONFIGURATION = 2**18
 # Teams up to this size sort their neighbours by insertion.
 _INSERTION_SORT_MAX = 128
 # Whether `_start_threads` has run.
@@ -95,6 +106,7 @@ def cell_moments(
     sensing_radius: float,
     slots: np.ndarray | None = None,
     graph: bool = True,
+    square: bool = False,
 ) -> CellMoments:
     """Moments of the Voronoi cells of `positions` (B, N, 2) on the density rasters.
 
@@ -107,6 +119,9 @@ def cell_moments(
             configuration b when S == B, raster 0 for all when S == 1.
         graph: whether to compute the Voronoi-neighbour graph. Without it (``adjacency`` is None)
             each cell is clipped inside the domain's bounds only, which is faster.
+        square: the sensor is the axis-aligned square of side 2 · `sensing_radius` centred on
+            each robot (CoverageControl's window) instead of the disk: on row x_k it adds the
+            interval [p_y - s/2, p_y + s/2] where |x_k - p_x| <= s/2.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     single = positions.ndim == 2
@@ -117,8 +132,9 @@ def cell_moments(
     out = np.empty((batch, n_robots, _COLUMNS))
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
     arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
-                 float(sensing_radius), bool(graph), out, adjacency)
-    if batch == 1 and n_robots * tables.shape[1] >= _LARGE_CONFIGURATION:
+                 float(sensing_radius), bool(graph), out, adjacency, bool(square))
+    work = n_robots * tables.shape[1]
+    if batch == 1 and work >= _LARGE_CONFIGURATION:
         _start_threads()
         _single_large(*arguments, numba.get_num_threads())
     elif batch >= 4:
@@ -437,7 +453,7 @@ def _clip_buffers(n):
 
 
 @numba.njit(cache=True)
-def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
+def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, square=False):
     n = p.shape[0]
     nx = table.shape[0]
     x1 = x0 + nx * h
@@ -453,7 +469,8 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency):
     if graph:
         _link_coincident(owner, adjacency)
     acc = np.zeros((n, _COLUMNS))
-    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc)
+    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc,
+                    True, square)
     _finish(p, h, radius, acc, out)
 
 
@@ -498,7 +515,7 @@ def _lloyd_batch(positions, slots, tables, x0, y0, h, max_iterations, tolerance,
 
 
 @numba.njit(cache=True, parallel=True)
-def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, threads):
+def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, threads, square=False):
     """`_one_configuration` with its robots and rows spread over `threads` threads (one big
     configuration)."""
     n = p.shape[0]
@@ -517,7 +534,7 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     partial = np.zeros((chunks, n, _COLUMNS))
     for c in numba.prange(chunks):
         _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper,
-                        c * nx // chunks, (c + 1) * nx // chunks, partial[c])
+                        c * nx // chunks, (c + 1) * nx // chunks, partial[c], True, square)
     _finish(p, h, radius, partial.sum(axis=0), out)
 
 
@@ -558,9 +575,10 @@ def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
 
 @numba.njit(cache=True)
 def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
-                    row_stop, acc, with_cost=True):
+                    row_stop, acc, with_cost=True, square=False):
     """Add the moments of every cell over rows [row_start, row_stop) to `acc`, cell by cell (the
-    costs only `with_cost`)."""
+    costs only `with_cost`); the sensor is the disk of `radius`, or with `square` the square of
+    half side `radius`."""
     inv_h = 1.0 / h
     limited = radius < np.inf
     last_edge = table.shape[1] - 1
@@ -589,8 +607,8 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
             y_full += m1
             if with_cost:
                 cost += (ddx * ddx + row_variance) * m0 + (b2 - a2) - 2.0 * py * m1 + py * py * m0
-            if limited and ddx * ddx <= radius * radius:
-                half = np.sqrt(radius * radius - ddx * ddx)
+            if limited and (abs(ddx) <= radius if square else ddx * ddx <= radius * radius):
+                half = radius if square else np.sqrt(radius * radius - ddx * ddx)
                 d_low = max(low, py - half)
                 d_high = min(high, py + half)
                 if d_low < d_high:
@@ -627,18 +645,390 @@ def _finish(p, h, radius, acc, out):
 
 
 @numba.njit(cache=True)
-def _batch_serial(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency):
+def _batch_serial(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency, square=False):
     for b in range(positions.shape[0]):
-        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, graph, out[b], adjacency[b])
+        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, graph, out[b], adjacency[b], square)
 
 
 @numba.njit(cache=True, parallel=True)
-def _batch_parallel(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency):
+def _batch_parallel(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency, square=False):
     for b in numba.prange(positions.shape[0]):
-        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, graph, out[b], adjacency[b])
+        _one_configuration(positions[b], tables[slots[b]], x0, y0, h, radius, graph, out[b], adjacency[b], square)
 
 
 @numba.njit(cache=True)
-def _single_large(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency, threads):
+def _single_large(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency, square, threads):
     _one_large_configuration(positions[0], tables[slots[0]], x0, y0, h, radius, graph, out[0], adjacency[0],
-                             threads)
+                             threads, square)
+
+
+# --------------------------------------------------------------------------- explored maps
+#
+# A robot's explored set is stored per raster row as a short sorted list of disjoint, non-adjacent
+# pixel intervals [start, stop) (`explore` adds CoverageControl's sensor window, one interval per
+# row it covers, merging on insert). Its explored map is φ on the set and a constant u elsewhere,
+# so the moments of the map over a row interval [a, b] are the shared row tables' integrals of φ
+# over the explored sub-intervals of [a, b] plus u times the closed-form moments of the rest:
+# no per-robot tables, and a few bytes per explored run per row of state.
+
+#: Columns of `explored_moments`' per-robot output: mass, x and y moments (per unit row width),
+#: the mean of the cell polygon's vertices and how many there are.
+_E_MASS, _E_X, _E_Y, _E_VX, _E_VY, _E_VERTICES = range(6)
+#: CoverageControl's kEps (``constants.h``): a cell whose mass is below kEps times the raster's
+#: largest pixel mass goes to the mean of its polygon's vertices (``VoronoiCell::
+#: ComputeFinalCentroid``, ``CGAL::centroid`` of the vertex range).
+ZERO_MASS_FRACTION = 1e-10
+
+
+def window_bounds(positions: np.ndarray, origin: tuple[float, float], resolution: float, pixels: int,
+                  shape: tuple[int, int]) -> np.ndarray:
+    """(..., 4) int64 [ix0, ix1, iy0, iy1]: CoverageControl's `pixels`-wide window around each
+    position (``MapUtils::ComputeOffsets``): the grid point nearest p, ± pixels / 2, clipped to
+    the raster `shape`."""
+    positions = np.asarray(positions, dtype=np.float64)
+    grid = np.floor((positions - np.asarray(origin)) / resolution + 0.5).astype(np.int64)  # std::round, p >= 0
+    half = pixels // 2
+    out = np.empty(positions.shape[:-1] + (4,), dtype=np.int64)
+    out[..., 0] = np.clip(grid[..., 0] - half, 0, shape[0])
+    out[..., 1] = np.clip(grid[..., 0] + half, 0, shape[0])
+    out[..., 2] = np.clip(grid[..., 1] - half, 0, shape[1])
+    out[..., 3] = np.clip(grid[..., 1] + half, 0, shape[1])
+    return out
+
+
+def explore(intervals: np.ndarray, counts: np.ndarray, windows: np.ndarray, union: bool = False) -> None:
+    """Add the pixel windows (B, M, 4) [ix0, ix1, iy0, iy1] to the explored sets (B, S, nx, K, 2)
+    with run counts (B, S, nx), in place: window m of env b goes to set m (S = M), or with `union`
+    every window to set 0 (S = 1). The caller leaves room for the inserts (`grow_intervals`)."""
+    _explore(intervals, counts, np.ascontiguousarray(windows, dtype=np.int64), bool(union))
+
+
+def grow_intervals(intervals: np.ndarray, counts: np.ndarray, inserts: int = 1) -> np.ndarray:
+    """`intervals` with room for `inserts` more windows in every row (an insert adds at most one
+    run to a row): the same array, or one with the capacity doubled until it fits."""
+    capacity = intervals.shape[-2]
+    needed = int(counts.max()) + inserts if counts.size else 0
+    if needed <= capacity:
+        return intervals
+    while capacity < needed:
+        capacity *= 2
+    grown = np.zeros(intervals.shape[:-2] + (capacity, 2), dtype=intervals.dtype)
+    grown[..., : intervals.shape[-2], :] = intervals
+    return grown
+
+
+def explored_mask(intervals: np.ndarray, counts: np.ndarray, ny: int) -> np.ndarray:
+    """(nx, ny) bool raster of one explored set (nx, K, 2) with counts (nx,)."""
+    mask = np.zeros((intervals.shape[0], ny), dtype=bool)
+    for k in np.flatnonzero(counts):
+        for start, stop in intervals[k, : counts[k]]:
+            mask[k, start:stop] = True
+    return mask
+
+
+def explored_moments(
+    positions: np.ndarray,
+    tables: np.ndarray,
+    intervals: np.ndarray,
+    counts: np.ndarray,
+    unknown: np.ndarray,
+    origin: tuple[float, float],
+    resolution: float,
+    own: bool,
+    comm_radius: float = np.inf,
+    window_pixels: int = 0,
+    slots: np.ndarray | None = None,
+    peaks: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mass and centroid of every robot's Voronoi cell on an explored map.
+
+    The map of robot i in env b is φ (the row tables `tables[slots[b]]`) on its explored set and
+    ``unknown[b]`` elsewhere. With `own` robot i uses set i of ``intervals[b]`` (its own map),
+    otherwise set 0 (one map for all, e.g. the union of the robots' maps).
+
+    Robot i's cell is its Voronoi cell among itself and the robots j with ||p_j - p_i|| <
+    `comm_radius`, clipped to CoverageControl's window of `window_pixels` around it
+    (``pLocalMapSize``; 0: the whole raster): CoverageControl's DecentralizedCVT (with the defaults
+    it is the whole Voronoi cell in the domain, its CentralizedCVT / ClairvoyantCVT cell). Its
+    rows are integrated exactly, as in `cell_moments`. A cell whose mass is below
+    `ZERO_MASS_FRACTION` of the largest pixel mass of φ gets the mean of its polygon's vertices,
+    as CoverageControl's ``ComputeFinalCentroid``; an empty cell, the robot's position.
+
+    `peaks`: the largest φ of each raster (S,), if the caller keeps it (computed otherwise).
+
+    Returns mass (B, N), in φ's units (∫ over the cell of the map), and centroid (B, N, 2).
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    batch, n = positions.shape[:2]
+    slots = _raster_slots(slots, batch, tables.shape[0])
+    out = np.zeros((batch, n, 6))
+    if peaks is None:
+        peaks = tables[:, :, :-1, 3].reshape(tables.shape[0], -1).max(axis=-1)
+    threshold = ZERO_MASS_FRACTION * np.asarray(peaks, dtype=np.float64) * resolution**2
+    arguments = (positions, slots, tables, intervals, counts, np.asarray(unknown, dtype=np.float64), float(origin[0]),
+                 float(origin[1]), float(resolution), bool(own), float(comm_radius), int(window_pixels),
+                 threshold / resolution, out)
+    if batch >= 4:
+        _start_threads()
+        _explored_batch(*arguments)
+    else:
+        _explored_serial(*arguments)
+    mass = out[..., _E_MASS] * resolution
+    centroid = positions.copy()
+    heavy = out[..., _E_MASS] >= (threshold / resolution)[slots][:, None]  # the kernel's own test
+    light = ~heavy & (out[..., _E_VERTICES] > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        weighted = out[..., _E_X:_E_Y + 1] / out[..., _E_MASS, None]
+    centroid[heavy] = weighted[heavy]
+    centroid[light] = out[..., _E_VX:_E_VY + 1][light]
+    return mass, centroid
+
+
+@numba.njit(cache=True)
+def _explore(intervals, counts, windows, union):
+    buffer = np.empty((intervals.shape[3] + 1, 2), dtype=np.int64)
+    for b in range(windows.shape[0]):
+        for m in range(windows.shape[1]):
+            ix0, ix1, iy0, iy1 = windows[b, m, 0], windows[b, m, 1], windows[b, m, 2], windows[b, m, 3]
+            if iy0 >= iy1:
+                continue
+            s = 0 if union else m
+            for k in range(ix0, ix1):
+                _insert(intervals[b, s, k], counts[b, s], k, iy0, iy1, buffer)
+
+
+@numba.njit(cache=True, inline="always")
+def _insert(row, counts, k, start, stop, buffer):
+    """Insert [start, stop) into the sorted disjoint runs row[:counts[k]], merging runs that
+    overlap or touch it."""
+    count = counts[k]
+    kept = 0
+    placed = False
+    for a in range(count):
+        s = row[a, 0]
+        e = row[a, 1]
+        if e < start:  # entirely before (not touching)
+            buffer[kept, 0] = s
+            buffer[kept, 1] = e
+            kept += 1
+        elif s > stop:  # entirely after
+            if not placed:
+                buffer[kept, 0] = start
+                buffer[kept, 1] = stop
+                kept += 1
+                placed = True
+            buffer[kept, 0] = s
+            buffer[kept, 1] = e
+            kept += 1
+        else:  # overlaps or touches: absorb
+            start = min(start, s)
+            stop = max(stop, e)
+    if not placed:
+        buffer[kept, 0] = start
+        buffer[kept, 1] = stop
+        kept += 1
+    for a in range(kept):
+        row[a, 0] = buffer[a, 0]
+        row[a, 1] = buffer[a, 1]
+    counts[k] = kept
+
+
+@numba.njit(cache=True, parallel=True)
+def _explored_batch(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
+                    light, out):
+    batch, n = positions.shape[0], positions.shape[1]
+    for task in numba.prange(batch * n):
+        b = task // n
+        i = task % n
+        s = i if own else 0
+        _explored_cell(positions[b], i, tables[slots[b]], intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
+                       comm_radius, window_pixels, light[slots[b]], out[b, i])
+
+
+@numba.njit(cache=True)
+def _explored_serial(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
+                     light, out):
+    for b in range(positions.shape[0]):
+        for i in range(positions.shape[1]):
+            s = i if own else 0
+            _explored_cell(positions[b], i, tables[slots[b]], intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
+                           comm_radius, window_pixels, light[slots[b]], out[b, i])
+
+
+@numba.njit(cache=True)
+def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, window_pixels, light, out):
+    """Moments (mass, x and y moments, per unit row width) of robot i's local Voronoi cell on its
+    explored map, into `out`; where the mass is below `light` (per unit row width) also the mean
+    of the cell polygon's vertices and their count."""
+    n = p.shape[0]
+    nx = table.shape[0]
+    ny = table.shape[1] - 1
+    # The robots it knows of: itself and those within the communication range, in index order.
+    sub = np.empty((n, 2))
+    m = 0
+    rank = 0
+    for j in range(n):
+        if j == i or (p[j, 0] - p[i, 0]) ** 2 + (p[j, 1] - p[i, 1]) ** 2 < comm_radius * comm_radius:
+            if j == i:
+                rank = m
+            sub[m, 0] = p[j, 0]
+            sub[m, 1] = p[j, 1]
+            m += 1
+    known = sub[:m]
+    # Its window, in pixels of the raster.
+    if window_pixels > 0:
+        half = window_pixels // 2
+        gx = int(np.floor((p[i, 0] - x0) / h + 0.5))
+        gy = int(np.floor((p[i, 1] - y0) / h + 0.5))
+        ix0, ix1 = max(0, gx - half), min(nx, gx + half)
+        iy0, iy1 = max(0, gy - half), min(ny, gy + half)
+    else:
+        ix0, ix1, iy0, iy1 = 0, nx, 0, ny
+    if ix0 >= ix1 or iy0 >= iy1:
+        return
+    wx0 = x0 + ix0 * h
+    wx1 = x0 + ix1 * h
+    wy0 = y0 + iy0 * h
+    wy1 = y0 + iy1 * h
+    owner = _owners(known)
+    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(m)
+    buffers = _clip_buffers(m)
+    scratch = np.zeros((m, m), dtype=np.bool_)
+    _cell(rank, known, ix1 - ix0, wx0, wy0, wx1, wy1, h, False, owner, np.empty(m), np.empty(m, dtype=np.int64),
+          *buffers, k_low, k_high, lower, n_lower, upper, n_upper, scratch)
+    inv_h = 1.0 / h
+    mass = xm = ym = 0.0
+    for k in range(k_low[rank], k_high[rank] + 1):
+        xc = wx0 + (k + 0.5) * h
+        low, high = _row_interval(rank, xc, wy0, wy1, lower, n_lower, upper, n_upper)
+        if not low < high:
+            continue
+        row_index = k + ix0
+        row = table[row_index]
+        # explored parts: φ from the tables; their area moments
+        e0 = e1 = 0.0
+        f0 = f1 = 0.0
+        for a in range(run_counts[row_index]):
+            c = max(low, y0 + runs[row_index, a, 0] * h)
+            d = min(high, y0 + runs[row_index, a, 1] * h)
+            if c < d:
+                c0, c1, _ = _row_integrals(row, c, y0, h, inv_h)
+                d0, d1, _ = _row_integrals(row, d, y0, h, inv_h)
+                f0 += d0 - c0
+                f1 += d1 - c1
+                e0 += d - c
+                e1 += 0.5 * (d * d - c * c)
+        t0 = high - low
+        t1 = 0.5 * (high * high - low * low)
+        m0 = f0 + u * (t0 - e0)
+        m1 = f1 + u * (t1 - e1)
+        mass += m0
+        xm += xc * m0
+        ym += m1
+    out[_E_MASS] = mass
+    out[_E_X] = xm
+    out[_E_Y] = ym
+    if mass >= light:
+        return
+    count, xs, ys = _polygon(rank, known, wx0, wy0, wx1, wy1, owner)
+    if count > 0:
+        out[_E_VX] = xs[:count].mean()
+        out[_E_VY] = ys[:count].mean()
+        out[_E_VERTICES] = count
+
+
+@numba.njit(cache=True)
+def _polygon(i, p, x0, y0, x1, y1, owner):
+    """Robot i's Voronoi cell among the robots `p`, clipped to the box [x0, x1] x [y0, y1], as a
+    polygon (vertex count, xs, ys); none for a robot that a coincident lower index owns."""
+    n = p.shape[0]
+    xs, ys, tags, xb, yb, tb = _clip_buffers(n)
+    if owner[i] != i:
+        return 0, xs, ys
+    xs[0], ys[0], xs[1], ys[1], xs[2], ys[2], xs[3], ys[3] = x0, y0, x1, y0, x1, y1, x0, y1
+    count = 4
+    for j in range(n):
+        if j == i or owner[j] != j:
+            continue
+        dx = p[j, 0] - p[i, 0]
+        dy = p[j, 1] - p[i, 1]
+        if dx == 0.0 and dy == 0.0:
+            continue
+        bound = dx * (p[i, 0] + 0.5 * dx) + dy * (p[i, 1] + 0.5 * dy)
+        count = _clip(xs, ys, tags, count, dx, dy, bound, j, xb, yb, tb)
+        xs, xb = xb, xs
+        ys, yb = yb, ys
+        tags, tb = tb, tags
+        if count == 0:
+            break
+    return count, xs, ys
+
+
+def local_maps(positions: np.ndarray, tables: np.ndarray, intervals: np.ndarray, counts: np.ndarray,
+               unknown: np.ndarray, scale: np.ndarray, origin: tuple[float, float], resolution: float, window: int,
+               pooled: int) -> tuple[np.ndarray, np.ndarray]:
+    """LPAC's local map and boundary channels (CoverageControl's ``GetRobotLocalMap`` and
+    ``GetRobotObstacleMap``), average-pooled.
+
+    For robot i of env b: the `window`-pixel square around its nearest grid point (as
+    `window_bounds`) of its explored map (φ on set i of ``intervals[b]``, ``unknown[b]`` elsewhere,
+    0 outside the raster), times ``scale[b]``, pooled to `pooled` x `pooled` by averaging blocks of
+    (window / pooled)² pixels; and the fraction of each block outside the raster (CoverageControl:
+    1 outside, 0 inside). φ over a run of pixels comes from the row tables' prefix sums.
+
+    Returns two (B, N, pooled, pooled) float32 arrays: maps, boundary.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    batch, n = positions.shape[:2]
+    maps = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
+    boundary = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
+    _local_maps(positions, tables, intervals, counts, np.asarray(unknown, dtype=np.float64),
+                np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
+                int(pooled), maps, boundary)
+    return maps, boundary
+
+
+@numba.njit(cache=True)
+def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, boundary):
+    nx = tables.shape[1]
+    ny = tables.shape[2] - 1
+    factor = window // pooled
+    half = window // 2
+    phi = np.zeros((pooled, pooled))
+    explored = np.zeros((pooled, pooled))
+    rows_inside = np.zeros(pooled)
+    columns_inside = np.zeros(pooled)
+    area = factor * factor
+    for b in range(positions.shape[0]):
+        table = tables[b if tables.shape[0] > 1 else 0]
+        for i in range(positions.shape[1]):
+            phi[:] = 0.0
+            explored[:] = 0.0
+            rows_inside[:] = 0.0
+            gx = int(np.floor((positions[b, i, 0] - x0) / h + 0.5)) - half
+            gy = int(np.floor((positions[b, i, 1] - y0) / h + 0.5)) - half
+            for c in range(pooled):
+                columns_inside[c] = max(0, min(ny, gy + (c + 1) * factor) - max(0, gy + c * factor))
+            y_low, y_high = max(0, gy), min(ny, gy + window)
+            runs = intervals[b, i]
+            for r in range(window):
+                k = gx + r
+                if k < 0 or k >= nx:
+                    continue
+                br = r // factor
+                rows_inside[br] += 1.0
+                for a in range(counts[b, i, k]):
+                    start = max(y_low, int(runs[k, a, 0]))
+                    stop = min(y_high, int(runs[k, a, 1]))
+                    if start >= stop:
+                        continue
+                    for c in range((start - gy) // factor, (stop - 1 - gy) // factor + 1):
+                        lo = max(start, gy + c * factor)
+                        hi = min(stop, gy + (c + 1) * factor)
+                        phi[br, c] += (table[k, hi, 0] - table[k, lo, 0]) / h
+                        explored[br, c] += hi - lo
+            for br in range(pooled):
+                for c in range(pooled):
+                    inside = rows_inside[br] * columns_inside[c]
+                    maps[b, i, br, c] = (phi[br, c] + unknown[b] * (inside - explored[br, c])) * scale[b] / area
+                    boundary[b, i, br, c] = 1.0 - inside / area

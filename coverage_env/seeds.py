@@ -10,6 +10,7 @@ range          seeds                   used by
 `VALIDATION`   2,000,000 .. 2,999,999  DAgger's round choice, the action gain, analyses
 `SELECTION`    3,000,000 .. 3,999,999  spent: once used to choose between shipped models
 `HELD_OUT`     4,000,000 .. 4,999,999  the headline figures, never used to train or choose
+`LARGE_TEST`   5,000,000 .. 5,999,999  the saved test worlds of ``coverage_env/CoverageControl-v0``
 =============  ======================  ==============================================================
 
 `TEST` lies inside `TRAINING`'s span: the shipped datasets use 0 .. 3,999 and 100,000 .. 263,999,
@@ -44,6 +45,7 @@ DAGGER = SeedRange("dagger", 1_000_000, 1_000_000)
 VALIDATION = SeedRange("validation", 2_000_000, 1_000_000)
 SELECTION = SeedRange("selection", 3_000_000, 1_000_000)
 HELD_OUT = SeedRange("held-out", 4_000_000, 1_000_000)
+LARGE_TEST = SeedRange("large-world test", 5_000_000, 1_000_000)
 
 
 def check_disjoint(**ranges: range) -> None:

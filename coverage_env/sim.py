@@ -15,6 +15,28 @@ attribute            shape               meaning
 ``reward``           (B,) float64        the coverage reward J(p) at the current positions
 ===================  ==================  ==================================================
 
+With ``comm_radius`` finite, ``moments.adjacency`` keeps only the Voronoi neighbours closer than
+it, so every reader of the graph (`graph`, the envs' infos and dict observations, GNN inputs) sees
+the communication-limited graph. With ``sensor="square"`` the sensed cell is V_i ∩ the square of
+side ``sensor_size`` centred on p_i.
+
+Explored maps (``memory=True``, CoverageControl's robot maps). Each robot's explored set is kept
+per raster row as a sorted list of pixel runs [start, stop):
+
+=======================  =====================  =================================================
+``explored``             (B, N, nx, K, 2) int   each robot's explored runs (K grows when needed)
+``explored_counts``      (B, N, nx) int         runs used per row
+``union_explored``       (B, 1, nx, K', 2) int  the union of the team's sets (CentralizedCVT)
+``union_counts``         (B, 1, nx) int
+``map_moments``          (mass, centroid)       (B, N), (B, N, 2): each robot's local Voronoi
+                                                cell on its own explored map (the features)
+=======================  =====================  =================================================
+
+A robot's explored map is φ on its set and ``unknown_importance`` x max φ elsewhere: an explored
+pixel's value is the true density there, so the map is never stored, only the set. Sensing marks
+CoverageControl's window (`coverage_env.geometry.window_bounds`) at reset and after every step.
+`explored_map` / `explored_mask` give dense rasters on demand; `state_bytes` the memory per env.
+
 `area_offsets()` gives, on demand, each robot's p - g: g is the centroid of V_i ∩ A_i(r) by area
 (the uniform density on the domain). It lies towards where the robot's sensed cell is largest,
 away from its neighbours and the walls, so -(p - g) points to its free space, as -(p - c) points
@@ -39,7 +61,8 @@ import numpy as np
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, normalize, row_tables
 from coverage_env.domain import Domain
-from coverage_env.geometry import CellMoments, cell_moments, edge_list
+from coverage_env.geometry import (CellMoments, cell_moments, edge_list, explore, explored_mask, explored_moments,
+                                   grow_intervals, local_maps, window_bounds)
 from coverage_env.oracle import Oracle
 
 _START_ATTEMPTS = 1000
@@ -82,6 +105,23 @@ class CoverageSim:
         self.reward = np.zeros(b)
         self.previous_reward = np.zeros(b)
         self.started = np.zeros(b, dtype=bool)
+        self.square = config.sensor == "square"
+        self.sensor_reach = config.sensor_size / 2.0 if self.square else config.sensing_radius
+        self.map_moments: tuple[np.ndarray, np.ndarray] | None = None
+        self._everything: tuple[np.ndarray, np.ndarray] | None = None
+        if config.memory:
+            self.sensor_pixels = int(round(config.sensor_size / config.resolution))
+            self.local_pixels = 0 if config.local_map_size is None else int(round(config.local_map_size / config.resolution))
+            run_dtype = np.int16 if ny < 2**15 else np.int32
+            self.explored = np.zeros((b, n, nx, 4, 2), dtype=run_dtype)
+            self.explored_counts = np.zeros((b, n, nx), dtype=np.int16)
+            self.union_explored = np.zeros((b, 1, nx, 4, 2), dtype=run_dtype)
+            self.union_counts = np.zeros((b, 1, nx), dtype=np.int16)
+            self.unknown_value = np.zeros(b)
+            self.peak_density = np.zeros(b)
+            if config.unknown_importance > 0:
+                # a map's mass can exceed 1 by the unknown value over the whole domain
+                self._feature_bounds[1][2] = np.float32(1.0 + config.unknown_importance * self.domain.area / config.resolution**2)
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -109,16 +149,32 @@ class CoverageSim:
             if seed is not None:
                 self.rngs[b] = np.random.default_rng(seed)
             rng = self.rngs[b]
-            if self.fixed_density is None:
+            if self.fixed_density is None and self.config.peak_range is not None:
+                mixture = GaussianMixture.random_coveragecontrol(
+                    self.domain, self.config.n_peaks, self.config.sigma_range, self.config.peak_range, rng)
+                self.means[b], self.sigmas[b], self.weights[b] = mixture.means, mixture.sigmas, mixture.weights
+                self.density[b] = mixture.rasterize_integrated(self.domain, self.config.truncation)
+            elif self.fixed_density is None:
                 mixture = GaussianMixture.random(self.domain, self.config.n_peaks, self.config.sigma_range, rng)
                 self.means[b], self.sigmas[b], self.weights[b] = mixture.means, mixture.sigmas, mixture.weights
                 self.density[b] = mixture.rasterize(self.domain)
             else:
                 self.density[b] = self.fixed_density
             self.tables[b] = row_tables(self.density[b], self.domain)
-            self.positions[b] = self._clustered_start(rng) if positions is None else positions[slot]
+            if positions is not None:
+                self.positions[b] = positions[slot]
+            elif self.config.start == "uniform":
+                self.positions[b] = self.domain.sample(rng, self.config.n_robots)
+            else:
+                self.positions[b] = self._clustered_start(rng)
             self.steps[b] = 0
         self.started[indices] = True
+        if self.config.memory:
+            self.explored_counts[indices] = 0
+            self.union_counts[indices] = 0
+            self.peak_density[indices] = self.density[indices].reshape(len(indices), -1).max(-1)
+            self.unknown_value[indices] = self.config.unknown_importance * self.peak_density[indices]
+            self._explore(indices)
         self._update(indices)
         self.previous_reward[indices] = self.reward[indices]
 
@@ -180,6 +236,8 @@ class CoverageSim:
         self.positions = self.constrain_motion(self.positions, self.positions + actions)
         self.steps += 1
         self.previous_reward = self.reward.copy()
+        if self.config.memory:
+            self._explore(np.arange(self.n_envs))
         self._update(np.arange(self.n_envs))
         return self.rewards()
 
@@ -213,17 +271,41 @@ class CoverageSim:
         last_in = np.maximum(first_out - 1, 0)
         return np.take_along_axis(path, last_in[..., None, None], axis=-2)[..., 0, :]
 
+    def _explore(self, indices: np.ndarray) -> None:
+        """Mark the sensor windows of the robots of environments `indices` explored (their own
+        sets, and the union's, which takes every robot's window in turn)."""
+        windows = window_bounds(self.positions[indices], self.domain.origin, self.domain.resolution, self.sensor_pixels,
+                                self.domain.shape)
+        self.explored = grow_intervals(self.explored, self.explored_counts, 1)
+        self.union_explored = grow_intervals(self.union_explored, self.union_counts, windows.shape[1])
+        every = len(indices) == self.n_envs
+        own_runs = self.explored if every else self.explored[indices]
+        own_counts = self.explored_counts if every else self.explored_counts[indices]
+        union_runs = self.union_explored if every else self.union_explored[indices]
+        union_counts = self.union_counts if every else self.union_counts[indices]
+        explore(own_runs, own_counts, windows)
+        explore(union_runs, union_counts, windows, union=True)
+        if not every:
+            self.explored[indices], self.explored_counts[indices] = own_runs, own_counts
+            self.union_explored[indices], self.union_counts[indices] = union_runs, union_counts
+
     def _update(self, indices: np.ndarray) -> None:
-        radius = self.config.sensing_radius
+        radius = self.sensor_reach
+        square = self.square
         origin, h = self.domain.origin, self.domain.resolution
         if len(indices) == self.n_envs:
-            self.moments = cell_moments(self.positions, self.tables, origin, h, radius)
+            self.moments = cell_moments(self.positions, self.tables, origin, h, radius, square=square)
         else:
-            fresh = cell_moments(self.positions[indices], self.tables, origin, h, radius, slots=indices)
+            fresh = cell_moments(self.positions[indices], self.tables, origin, h, radius, slots=indices, square=square)
             if self.moments is None:
-                self.moments = cell_moments(self.positions, self.tables, origin, h, radius)
+                self.moments = cell_moments(self.positions, self.tables, origin, h, radius, square=square)
             for name in fresh.__dataclass_fields__:
                 getattr(self.moments, name)[indices] = getattr(fresh, name)
+        if math.isfinite(self.config.comm_radius):
+            gaps = np.linalg.norm(self.positions[indices, :, None, :] - self.positions[indices, None, :, :], axis=-1)
+            self.moments.adjacency[indices] &= gaps < self.config.comm_radius
+        if self.config.memory:
+            self.map_moments = self.local_map_moments()
         reward = self.moments.reward
         broken = ~np.isfinite(reward)
         if broken.any():
@@ -241,15 +323,123 @@ class CoverageSim:
         """(B, N, 3) float32 node features [p - c(r), m(r)], clipped to `feature_bounds`."""
         low, high = self._feature_bounds
         feats = np.empty(self.positions.shape[:2] + (3,), dtype=np.float32)
-        np.subtract(self.positions, self.moments.centroid, out=feats[..., :2], casting="same_kind")
-        feats[..., 2] = self.moments.mass
+        if self.config.memory:
+            mass, centroid = self.map_moments
+        else:
+            mass, centroid = self.moments.mass, self.moments.centroid
+        np.subtract(self.positions, centroid, out=feats[..., :2], casting="same_kind")
+        feats[..., 2] = mass
         return np.clip(feats, low, high, out=feats)
+
+    # ------------------------------------------------------------- explored maps
+    def _require_memory(self) -> None:
+        if not self.config.memory:
+            raise RuntimeError("explored maps need CoverageConfig.memory=True")
+
+    def local_map_moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mass (B, N) and centroid (B, N, 2) of each robot's local Voronoi cell (robots within
+        `comm_radius`, clipped to its `local_map_size` window) on its own explored map:
+        CoverageControl's DecentralizedCVT goal. These are the features with memory."""
+        self._require_memory()
+        return explored_moments(self.positions, self.tables, self.explored, self.explored_counts, self.unknown_value,
+                                self.domain.origin, self.domain.resolution, True, self.config.comm_radius,
+                                self.local_pixels, peaks=self.peak_density)
+
+    def union_map_moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mass (B, N) and centroid (B, N, 2) of each robot's whole Voronoi cell on the union of
+        the team's explored maps (CoverageControl's system explored map): the CentralizedCVT goal."""
+        self._require_memory()
+        return explored_moments(self.positions, self.tables, self.union_explored, self.union_counts, self.unknown_value,
+                                self.domain.origin, self.domain.resolution, False, peaks=self.peak_density)
+
+    def map_observations(self) -> np.ndarray:
+        """(B, N, 4, S, S) float32, S = `obs_map_size`: LPAC's perception input per robot
+        (CoverageControl's ``CoverageEnvUtils.get_maps`` with communication maps):
+
+        0. its explored map in the `local_map_size` window around its nearest grid point, in
+           CoverageControl's units (the density's largest pixel is 1, unexplored pixels
+           `unknown_importance`, outside the world 0), average-pooled to S x S (CoverageControl
+           resizes with antialiased bilinear interpolation; the area average is used here);
+        1, 2. the robots within `comm_radius` (all of them, as CoverageControl's
+           ``GetRelativePositonsNeighbors``, not only Voronoi neighbours): at cell
+           round(Δ · S / (2 R h) + S / 2 - h / 2) the sum of their Δx / R and Δy / R;
+        3. the boundary: the fraction of each pooled cell outside the world.
+        """
+        self._require_memory()
+        config = self.config
+        size = config.obs_map_size
+        window = self.local_pixels
+        scale = 1.0 / self.peak_density
+        maps, boundary = local_maps(self.positions, self.tables, self.explored, self.explored_counts,
+                                    self.unknown_value, scale, self.domain.origin, self.domain.resolution, window, size)
+        out = np.zeros(maps.shape[:2] + (4, size, size), dtype=np.float32)
+        out[:, :, 0] = maps
+        out[:, :, 3] = boundary
+        radius, h = config.comm_radius, self.domain.resolution
+        relative = self.positions[:, None, :, :] - self.positions[:, :, None, :]  # [b, i, j] = p_j - p_i
+        near = np.linalg.norm(relative, axis=-1) < radius
+        near[:, np.arange(config.n_robots), np.arange(config.n_robots)] = False
+        b, i, j = np.nonzero(near)
+        delta = relative[b, i, j]
+        cells = np.rint(delta * size / (radius * h * 2.0) + (size / 2.0 - h / 2.0)).astype(np.int64)
+        cells = np.clip(cells, 0, size - 1)
+        for channel in (0, 1):
+            np.add.at(out, (b, i, 1 + channel, cells[:, 0], cells[:, 1]), (delta[:, channel] / radius).astype(np.float32))
+        return out
+
+    def map_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(4, S, S) low and high of `map_observations` for one robot."""
+        size = self.config.obs_map_size
+        low = np.zeros((4, size, size), dtype=np.float32)
+        high = np.ones((4, size, size), dtype=np.float32)
+        high[0] = max(1.0, self.config.unknown_importance)
+        low[1:3] = -(self.config.n_robots - 1)
+        high[1:3] = self.config.n_robots - 1
+        return low, high
+
+    def true_map_moments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mass (B, N) and centroid (B, N, 2) of each robot's whole Voronoi cell on the true
+        density, with CoverageControl's rule for a cell without mass (the mean of its polygon's
+        vertices, where `moments.centroid_full` keeps the robot's position): the ClairvoyantCVT
+        goal. Needs no memory."""
+        nx, ny = self.domain.shape
+        if self._everything is None or self._everything[0].shape[0] != self.n_envs:
+            runs = np.zeros((self.n_envs, 1, nx, 1, 2), dtype=np.int32)
+            runs[..., 0, 1] = ny
+            self._everything = (runs, np.ones((self.n_envs, 1, nx), dtype=np.int16))
+        peaks = self.density.reshape(self.n_envs, -1).max(-1)
+        return explored_moments(self.positions, self.tables, *self._everything, np.zeros(self.n_envs),
+                                self.domain.origin, self.domain.resolution, False, peaks=peaks)
+
+    def explored_mask(self, env_index: int = 0, robot: int | None = None) -> np.ndarray:
+        """(nx, ny) bool: the pixels robot `robot` has sensed (None: the union of the team's)."""
+        self._require_memory()
+        ny = self.domain.shape[1]
+        if robot is None:
+            return explored_mask(self.union_explored[env_index, 0], self.union_counts[env_index, 0], ny)
+        return explored_mask(self.explored[env_index, robot], self.explored_counts[env_index, robot], ny)
+
+    def explored_map(self, env_index: int = 0, robot: int | None = None) -> np.ndarray:
+        """(nx, ny) float64: robot `robot`'s explored map (None: the union's), φ where explored and
+        ``unknown_importance`` x max φ elsewhere."""
+        mask = self.explored_mask(env_index, robot)
+        return np.where(mask, self.density[env_index], self.unknown_value[env_index])
+
+    def state_bytes(self) -> dict[str, int]:
+        """Bytes of state per environment, by array (the explored runs included when memory is on)."""
+        names = ["positions", "density", "tables", "means", "sigmas", "weights"]
+        if self.config.memory:
+            names += ["explored", "explored_counts", "union_explored", "union_counts"]
+        sizes = {name: getattr(self, name).nbytes // self.n_envs for name in names}
+        sizes["moments"] = sum(getattr(self.moments, f).nbytes for f in self.moments.__dataclass_fields__
+                               if getattr(self.moments, f) is not None) // self.n_envs if self.moments else 0
+        return sizes
 
     def area_offsets(self) -> np.ndarray:
         """(B, N, 2) float32 p - g(r), g the area centroid of V_i ∩ A_i(r) (see the module doc)."""
         if self._area_tables is None:
             self._area_tables = area_tables(self.domain)
-        return area_offsets(self.positions, self.domain, self.config.sensing_radius, self._area_tables)
+        return area_offsets(self.positions, self.domain, self.sensor_reach, self._area_tables, self.square)
 
     def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of one robot's features: |p - c| within the domain's extent, m in [0, 1]."""
@@ -268,7 +458,7 @@ class CoverageSim:
 
     def peaks_sensed(self) -> np.ndarray:
         """(B, K) bool: whether each mixture mean is within `sensing_radius` of some robot."""
-        return peaks_sensed(self.means, self.positions, self.config.sensing_radius)
+        return peaks_sensed(self.means, self.positions, self.sensor_reach, self.square)
 
     def graph(self, env_index: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """Voronoi-neighbour graph of one environment: edge index (2, E) with both directions,
@@ -295,9 +485,13 @@ def _disk_points(rng: np.random.Generator, count: int, radius: float) -> np.ndar
     return np.stack([distance * np.cos(angle), distance * np.sin(angle)], axis=-1)
 
 
-def peaks_sensed(means: np.ndarray, positions: np.ndarray, sensing_radius: float) -> np.ndarray:
+def peaks_sensed(means: np.ndarray, positions: np.ndarray, sensing_radius: float, square: bool = False) -> np.ndarray:
     """(..., K) bool: whether each of the means (..., K, 2) is within `sensing_radius` of one of the
-    robots (..., N, 2) (leading axes broadcast)."""
+    robots (..., N, 2) (leading axes broadcast); with `square`, inside the square of half side
+    `sensing_radius` around it."""
+    if square:
+        gaps = np.abs(means[..., :, None, :] - positions[..., None, :, :]).max(axis=-1)
+        return gaps.min(axis=-1) <= sensing_radius
     gaps = np.linalg.norm(means[..., :, None, :] - positions[..., None, :, :], axis=-1)
     return gaps.min(axis=-1) <= sensing_radius
 
@@ -308,9 +502,10 @@ def area_tables(domain: Domain) -> np.ndarray:
 
 
 def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
-                 tables: np.ndarray | None = None) -> np.ndarray:
+                 tables: np.ndarray | None = None, square: bool = False) -> np.ndarray:
     """(..., N, 2) float32 p - g for configurations (..., N, 2) of N robots in `domain`, where g is
-    the centroid by area of robot i's Voronoi cell ∩ its sensing disk of radius `sensing_radius`.
+    the centroid by area of robot i's Voronoi cell ∩ its sensing disk of radius `sensing_radius`
+    (with `square`, the square of half side `sensing_radius`).
     `tables`: `area_tables(domain)`, if the caller keeps them (built here otherwise)."""
     positions = np.asarray(positions, dtype=np.float64)
     if positions.ndim < 2 or positions.shape[-1] != 2:
@@ -320,7 +515,8 @@ def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
     offsets = np.empty(flat.shape, dtype=np.float32)
     for begin in range(0, len(flat), _AREA_CHUNK):
         chunk = flat[begin : begin + _AREA_CHUNK]
-        moments = cell_moments(chunk, tables, domain.origin, domain.resolution, sensing_radius, graph=False)
+        moments = cell_moments(chunk, tables, domain.origin, domain.resolution, sensing_radius, graph=False,
+                               square=square)
         offsets[begin : begin + len(chunk)] = chunk - moments.centroid
     return offsets.reshape(positions.shape)
 

@@ -3,14 +3,17 @@
 * `LloydPolicy`: Lloyd's limited-range law from each robot's observation.
 * `ExpertPolicy`: the clairvoyant expert (best of M full-information Lloyd runs, Hungarian
   assignment, speed-limited P-control), through `env.oracle()`.
+* `DecentralizedCVT`, `CentralizedCVT`, `ClairvoyantCVT`: CoverageControl's CVT baselines on
+  explored maps (`policies.cvt`).
 * `GNNPolicy`: the paper's graph neural network controller (`policies.gnn`, needs torch).
 """
 
 from policies.base import Policy
+from policies.cvt import CentralizedCVT, ClairvoyantCVT, DecentralizedCVT
 from policies.expert import ExpertPlan, ExpertPolicy
 from policies.lloyd import LloydPolicy, lloyd_descent
 
-__all__ = ["ExpertPlan", "ExpertPolicy", "LloydPolicy", "Policy", "lloyd_descent"]
+__all__ = ["CentralizedCVT", "ClairvoyantCVT", "DecentralizedCVT", "ExpertPlan", "ExpertPolicy", "LloydPolicy", "Policy", "lloyd_descent"]
 
 
 def __getattr__(name: str):

@@ -2,7 +2,7 @@
 
 A policy is used in two ways, which give the same actions for the same state, bit for bit, and so
 the same episode for the same seed, whatever the number of environments batched together and
-torch's thread count (except where one environment alone is so large, N x raster rows >= 8192, that
+torch's thread count (except where one environment alone is so large, N x raster rows >= 2**18, that
 `coverage_env.geometry` sums its rows over numba's threads, in another order than in a batch):
 
 * the plain PettingZoo loop::

@@ -565,8 +565,10 @@ def test_properties(configuration):
     assert np.all(np.abs(m.mass - pixel_mass) <= bound + 1e-12), (np.abs(m.mass - pixel_mass), bound)
 
 
-def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel():
+def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel(monkeypatch):
     from coverage_env import geometry
+
+    monkeypatch.setattr(geometry, "_LARGE_CONFIGURATION", 4096)  # spread this 24-robot, 512-row case
 
     domain = Domain.rectangle(64.0, 64.0, 0.125)
     rng = np.random.default_rng(5)
