@@ -295,12 +295,16 @@ def _owners(p):
 
 
 @numba.njit(cache=True)
-def _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, order, ax_, ay_, at_, bx_, by_, bt_,
-          k_low, k_high, lower, n_lower, upper, n_upper, adjacency):
+def _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency):
     """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`, with `graph`), the rows
-    it may span and the bisectors bounding it inside the raster's bounds. A bisector bounding y
-    from below goes to `lower`, one bounding it from above to `upper`, each as its midpoint and
-    dx/dy for (dx, dy) = p_j - p_i; a vertical one (dy = 0) narrows the rows instead."""
+    it may span and the bisectors bounding it inside `box` = (x0, y0, x1, y1), the bounds of the
+    `nx` raster rows. `work` is its scratch (`_cell_workspace`); `cells` (`_cell_arrays`) receives
+    the result: a bisector bounding y from below goes to `lower`, one bounding it from above to
+    `upper`, each as its midpoint and dx/dy for (dx, dy) = p_j - p_i; a vertical one (dy = 0)
+    narrows the rows instead."""
+    x0, y0, x1, y1 = box
+    distance, order, ax_, ay_, at_, bx_, by_, bt_ = work
+    k_low, k_high, lower, n_lower, upper, n_upper = cells
     n = p.shape[0]
     margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0) if graph else 0.0
     tolerance = _EDGE_TOLERANCE * (x1 - x0 + y1 - y0)
@@ -444,33 +448,36 @@ def _reset_cell_arrays(k_low, k_high, lower, n_lower, upper, n_upper):
 
 
 @numba.njit(cache=True)
-def _clip_buffers(n):
-    """The two polygons `_cell` clips between (x, y and edge tags each). A clip adds at most one
-    vertex to the 4-vertex box: n - 1 bisectors and 4 domain sides leave at most n + 7."""
+def _cell_workspace(n):
+    """The scratch of `_cell` for n robots: squared distances, the nearest-first order, and the two
+    polygons it clips between (x, y and edge tags each). A clip adds at most one vertex to the
+    4-vertex box: n - 1 bisectors and 4 domain sides leave at most n + 7."""
     capacity = n + 12
-    return (np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
+    return (np.empty(n), np.empty(n, dtype=np.int64),
+            np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
             np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def _raster_box(table, x0, y0, h):
+    """(rows, (x0, y0, x1, y1)) of the raster whose row tables are `table`."""
+    nx = table.shape[0]
+    return nx, (x0, y0, x0 + nx * h, y0 + (table.shape[1] - 1) * h)
 
 
 @numba.njit(cache=True)
 def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, square=False):
     n = p.shape[0]
-    nx = table.shape[0]
-    x1 = x0 + nx * h
-    y1 = y0 + (table.shape[1] - 1) * h
+    nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
-    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
-    buffers = _clip_buffers(n)
-    distance = np.empty(n)
-    order = np.empty(n, dtype=np.int64)
+    cells = _cell_arrays(n)
+    work = _cell_workspace(n)
     for i in range(n):
-        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, distance, order, *buffers, k_low, k_high, lower, n_lower,
-              upper, n_upper, adjacency)
+        _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency)
     if graph:
         _link_coincident(owner, adjacency)
     acc = np.zeros((n, _COLUMNS))
-    _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc,
-                    True, square)
+    _integrate_rows(p, table, x0, y0, box[3], h, radius, *cells, 0, nx, acc, True, square)
     _finish(p, h, radius, acc, out)
 
 
@@ -478,25 +485,19 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, squar
 def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
     """Lloyd iterations on one configuration `p`, in place; returns how many ran."""
     n = p.shape[0]
-    nx = table.shape[0]
-    x1 = x0 + nx * h
-    y1 = y0 + (table.shape[1] - 1) * h
-    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
-    buffers = _clip_buffers(n)
-    distance = np.empty(n)
-    order = np.empty(n, dtype=np.int64)
+    nx, box = _raster_box(table, x0, y0, h)
+    cells = _cell_arrays(n)
+    work = _cell_workspace(n)
     scratch = np.zeros((n, n), dtype=np.bool_)
     acc = np.empty((n, _COLUMNS))
     out = np.empty((n, _COLUMNS))
     for iteration in range(max_iterations):
         owner = _owners(p)
-        _reset_cell_arrays(k_low, k_high, lower, n_lower, upper, n_upper)
+        _reset_cell_arrays(*cells)
         for i in range(n):
-            _cell(i, p, nx, x0, y0, x1, y1, h, False, owner, distance, order, *buffers, k_low, k_high, lower,
-                  n_lower, upper, n_upper, scratch)
+            _cell(i, p, nx, box, h, False, owner, work, cells, scratch)
         acc[:] = 0.0
-        _integrate_rows(p, table, x0, y0, y1, h, np.inf, k_low, k_high, lower, n_lower, upper, n_upper, 0, nx, acc,
-                        False)
+        _integrate_rows(p, table, x0, y0, box[3], h, np.inf, *cells, 0, nx, acc, False)
         _finish(p, h, np.inf, acc, out)
         step = 0.0
         for i in range(n):
@@ -519,22 +520,18 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     """`_one_configuration` with its robots and rows spread over `threads` threads (one big
     configuration)."""
     n = p.shape[0]
-    nx = table.shape[0]
-    x1 = x0 + nx * h
-    y1 = y0 + (table.shape[1] - 1) * h
+    nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
-    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(n)
+    cells = _cell_arrays(n)
     for i in numba.prange(n):
-        buffers = _clip_buffers(n)
-        _cell(i, p, nx, x0, y0, x1, y1, h, graph, owner, np.empty(n), np.empty(n, dtype=np.int64), *buffers, k_low,
-              k_high, lower, n_lower, upper, n_upper, adjacency)
+        _cell(i, p, nx, box, h, graph, owner, _cell_workspace(n), cells, adjacency)
     if graph:
         _link_coincident(owner, adjacency)
     chunks = max(1, min(threads, nx))
     partial = np.zeros((chunks, n, _COLUMNS))
     for c in numba.prange(chunks):
-        _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper,
-                        c * nx // chunks, (c + 1) * nx // chunks, partial[c], True, square)
+        _integrate_rows(p, table, x0, y0, box[3], h, radius, *cells, c * nx // chunks, (c + 1) * nx // chunks,
+                        partial[c], True, square)
     _finish(p, h, radius, partial.sum(axis=0), out)
 
 
@@ -891,11 +888,10 @@ def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, win
     wy0 = y0 + iy0 * h
     wy1 = y0 + iy1 * h
     owner = _owners(known)
-    k_low, k_high, lower, n_lower, upper, n_upper = _cell_arrays(m)
-    buffers = _clip_buffers(m)
+    cells = _cell_arrays(m)
+    k_low, k_high, lower, n_lower, upper, n_upper = cells
     scratch = np.zeros((m, m), dtype=np.bool_)
-    _cell(rank, known, ix1 - ix0, wx0, wy0, wx1, wy1, h, False, owner, np.empty(m), np.empty(m, dtype=np.int64),
-          *buffers, k_low, k_high, lower, n_lower, upper, n_upper, scratch)
+    _cell(rank, known, ix1 - ix0, (wx0, wy0, wx1, wy1), h, False, owner, _cell_workspace(m), cells, scratch)
     inv_h = 1.0 / h
     mass = xm = ym = 0.0
     for k in range(k_low[rank], k_high[rank] + 1):
@@ -942,7 +938,7 @@ def _polygon(i, p, x0, y0, x1, y1, owner):
     """Robot i's Voronoi cell among the robots `p`, clipped to the box [x0, x1] x [y0, y1], as a
     polygon (vertex count, xs, ys); none for a robot that a coincident lower index owns."""
     n = p.shape[0]
-    xs, ys, tags, xb, yb, tb = _clip_buffers(n)
+    _, _, xs, ys, tags, xb, yb, tb = _cell_workspace(n)
     if owner[i] != i:
         return 0, xs, ys
     xs[0], ys[0], xs[1], ys[1], xs[2], ys[2], xs[3], ys[3] = x0, y0, x1, y0, x1, y1, x0, y1
