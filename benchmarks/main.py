@@ -1,8 +1,9 @@
 """`python -m benchmarks main`: the README's main job.
 
 Evaluates the shipped K = 2 GNNs (`GNNPolicy.pretrained("paper-k2")`, behaviour cloning,
-``"paper-k2-dagger"``, and ``"paper-k2-area"`` and ``"paper-k2-area-dagger"``, which also take the
-area offsets p - g beyond the paper's input; each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on
+``"paper-k2-dagger"``, ``"paper-k2-rl"`` (PPO from it, gain 1), and ``"paper-k2-area"``,
+``"paper-k2-area-dagger"``, ``"paper-k2-area-rl"``, which also take the area offsets p - g beyond
+the paper's input; each with its selected action gain), Lloyd's algorithm and the clairvoyant expert on
 the paper config from identical starts; prints the table and, per GNN, the share of episodes it beats Lloyd in and the
 fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians), each
 with a 95 % confidence interval from a paired bootstrap over the episodes; writes the results
@@ -34,8 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def controllers() -> dict:
-    """Lloyd, the shipped K = 2 GNNs (behaviour cloning and DAgger, each without and with area
-    offsets) and the expert."""
+    """Lloyd, the shipped K = 2 GNNs (behaviour cloning, DAgger and PPO fine-tuning, each without and
+    with area offsets) and the expert."""
     from policies.gnn import GNNPolicy
 
     return {
@@ -44,6 +45,8 @@ def controllers() -> dict:
         "GNN (K=2, DAgger)": GNNPolicy.pretrained("paper-k2-dagger"),
         "GNN (K=2, area offsets)": GNNPolicy.pretrained("paper-k2-area"),
         "GNN (K=2, area offsets, DAgger)": GNNPolicy.pretrained("paper-k2-area-dagger"),
+        "GNN (K=2, RL)": GNNPolicy.pretrained("paper-k2-rl"),
+        "GNN (K=2, area offsets, RL)": GNNPolicy.pretrained("paper-k2-area-rl"),
         "Expert": ExpertPolicy(),
     }
 

@@ -6,7 +6,8 @@ range          seeds                   used by
 =============  ======================  ==============================================================
 `TRAINING`     0 .. 999,999            expert datasets (`python -m imitation generate`)
 `TEST`         10,000 .. 10,099        the default evaluation episodes (`benchmarks main`, exp1-4)
-`DAGGER`       1,000,000 .. 1,999,999  DAgger's rollouts
+`DAGGER`       1,000,000 .. 1,099,999  DAgger's rollouts
+`RL_TRAINING`  1,100,000 .. 1,999,999  the episodes PPO trains on (`python -m imitation rl`)
 `VALIDATION`   2,000,000 .. 2,999,999  DAgger's round choice, the action gain, analyses
 `SELECTION`    3,000,000 .. 3,999,999  spent: once used to choose between shipped models
 `HELD_OUT`     4,000,000 .. 4,999,999  the headline figures, never used to train or choose
@@ -41,7 +42,8 @@ class SeedRange:
 
 TRAINING = SeedRange("training", 0, 1_000_000)
 TEST = SeedRange("test", 10_000, 100)
-DAGGER = SeedRange("dagger", 1_000_000, 1_000_000)
+DAGGER = SeedRange("dagger", 1_000_000, 100_000)
+RL_TRAINING = SeedRange("rl training", 1_100_000, 900_000)
 VALIDATION = SeedRange("validation", 2_000_000, 1_000_000)
 SELECTION = SeedRange("selection", 3_000_000, 1_000_000)
 HELD_OUT = SeedRange("held-out", 4_000_000, 1_000_000)

@@ -42,11 +42,12 @@ from coverage_env.cli import (
 )
 from coverage_env.config import CoverageConfig
 from coverage_env.files import FolderInUse, writer_lock
-from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
+from coverage_env.seeds import DAGGER, RL_TRAINING, TRAINING, VALIDATION
 from imitation.dagger import dagger
 from imitation.dataset import generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
 from imitation.train import TrainConfig, TrainingDiverged, checkpoint_metadata, train_bc
+from policies.expert import N_RUNS
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
 
 
@@ -89,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--workers", type=positive_int, default=None, help="local processes (default: all cores)")
     gen.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                      help="run on Ray: no ADDRESS starts a local instance, else ray.init(address=ADDRESS)")
-    gen.add_argument("--expert-runs", type=positive_int, default=16, help="M, random starts of the expert")
+    gen.add_argument("--expert-runs", type=positive_int, default=N_RUNS, help="M, random starts of the expert")
     _env_arguments(gen)
 
     train = commands.add_parser("train", help="behaviour cloning")
@@ -125,6 +126,7 @@ def _parser() -> argparse.ArgumentParser:
     gain.add_argument("--episodes", type=positive_int, default=2000)
     gain.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seeds of the held-out episodes")
     gain.add_argument("--write", action="store_true", help="store the best gain in the checkpoint's metadata")
+    _rl_arguments(commands.add_parser("rl", help="PPO: MAPPO from scratch, or fine-tuning of a checkpoint"))
     return parser
 
 
@@ -209,7 +211,100 @@ def _sweep_gains(args: argparse.Namespace, command: str) -> None:
         print(f"stored action_gain={best:g} in {args.checkpoint}")
 
 
-COMMANDS = {"generate": _generate, "train": _train, "dagger": _dagger, "gain": _choose_gain}
+def _rl_arguments(rl: argparse.ArgumentParser) -> None:
+    """`python -m imitation rl` (see `imitation.rl` and docs/rl.md)."""
+    from coverage_env.cli import nonnegative_float
+
+    rl.add_argument("--init", type=existing_file, default=None,
+                    help="checkpoint to fine-tune (default: a new GNN, MAPPO from scratch)")
+    rl.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
+    rl.add_argument("--gain", type=positive_float, default=None,
+                    help="action gain folded into the initial network (default: the checkpoint's action_gain)")
+    rl.add_argument("--k-hops", type=nonnegative_int, default=2, help="from scratch: K")
+    rl.add_argument("--area-offsets", action="store_true", help="from scratch: also feed p - g")
+    rl.add_argument("--max-cycles", type=positive_int, default=None,
+                    help="from scratch: episode length T (default the paper's 64; a fine-tuned model keeps its env config)")
+    group = rl.add_argument_group("PPO")
+    group.add_argument("--num-envs", type=positive_int, default=256, help="episodes per iteration")
+    group.add_argument("--iterations", type=positive_int, default=1000)
+    group.add_argument("--minutes", type=positive_float, default=None, help="wall-clock budget (ends the run)")
+    group.add_argument("--epochs", type=positive_int, default=4)
+    group.add_argument("--minibatch", type=positive_int, default=2048, help="env steps per minibatch")
+    group.add_argument("--actor-full-batch", action="store_true",
+                       help="one actor step per epoch on the whole batch's gradient (the critic steps per minibatch)")
+    group.add_argument("--lr", type=positive_float, default=3e-4, help="actor learning rate (linear decay)")
+    group.add_argument("--critic-lr", type=positive_float, default=1e-3)
+    group.add_argument("--gamma", type=fraction, default=1.0)
+    group.add_argument("--lmbda", type=fraction, default=0.95)
+    group.add_argument("--clip", type=positive_float, default=0.2)
+    group.add_argument("--entropy", type=nonnegative_float, default=1e-3)
+    group.add_argument("--init-std", type=positive_float, default=0.5)
+    group.add_argument("--reward-mode", choices=("delta", "coverage"), default="delta")
+    group.add_argument("--reward-scale", type=positive_float, default=0.1)
+    group.add_argument("--critic-warmup", type=nonnegative_int, default=0, help="iterations updating the critic only")
+    group.add_argument("--bc-coef", type=nonnegative_float, default=0.0,
+                       help="weight of ||mean - initial mean||^2, decayed to 0 over --bc-decay of the budget")
+    group.add_argument("--bc-decay", type=fraction, default=0.5)
+    group.add_argument("--first-seed", type=nonnegative_int, default=RL_TRAINING.first,
+                       help="seed of the first training episode")
+    group.add_argument("--validation-first-seed", type=nonnegative_int, default=VALIDATION.first)
+    group.add_argument("--validation-episodes", type=positive_int, default=256)
+    group.add_argument("--eval-every", type=positive_int, default=5)
+    group.add_argument("--expert-level", action="store_true", help="also draw the expert's level (runs it once)")
+    group.add_argument("--seed", type=nonnegative_int, default=0)
+    group.add_argument("--threads", type=positive_int, default=None)
+    group.add_argument("--log", type=output_file(".csv"), default=None, help="CSV log of every iteration")
+    group.add_argument("--tensorboard", type=output_folder, default=None, help="TensorBoard log folder (optional)")
+    group.add_argument("--curve", type=output_file(".png"), default=None, help="learning curve PNG")
+    group.add_argument("--resume", action="store_true", help="continue from the state file if there is one")
+
+
+def _run_rl(args: argparse.Namespace, command: str) -> None:
+    """PPO, holding the writer lock of the checkpoint's folder; the state file is <out>.state.pt."""
+    from imitation.rl import RLConfig, rl_metadata, train_ppo
+    from policies.gnn import CoverageGNN
+
+    with writer_lock(args.out.parent):
+        metadata = None
+        if args.init is not None:
+            if args.max_cycles is not None:
+                raise ValueError("--max-cycles is for a run from scratch; a fine-tuned model keeps its env config")
+            model, metadata = load_checkpoint(args.init)
+            env_config = CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
+            gain = metadata.get("action_gain", 1.0) if args.gain is None else args.gain
+        else:
+            import torch
+
+            torch.manual_seed(args.seed)
+            model = CoverageGNN(GNNConfig(k_hops=args.k_hops, area_offsets=args.area_offsets))
+            env_config = CoverageConfig() if args.max_cycles is None else CoverageConfig(max_cycles=args.max_cycles)
+            gain = 1.0 if args.gain is None else args.gain
+        config = RLConfig(num_envs=args.num_envs, iterations=args.iterations, minutes=args.minutes, epochs=args.epochs,
+                          minibatch=args.minibatch, actor_full_batch=args.actor_full_batch, lr=args.lr, critic_lr=args.critic_lr, gamma=args.gamma,
+                          lmbda=args.lmbda, clip_epsilon=args.clip, entropy_coef=args.entropy, init_std=args.init_std,
+                          reward_mode=args.reward_mode, reward_scale=args.reward_scale,
+                          critic_warmup=args.critic_warmup, bc_coef=args.bc_coef, bc_decay=args.bc_decay,
+                          first_seed=args.first_seed,
+                          validation_seeds=(args.validation_first_seed, args.validation_episodes),
+                          eval_every=args.eval_every, seed=args.seed, threads=args.threads)
+        levels = None
+        if args.expert_level:
+            from imitation.train import final_rewards
+            from policies import ExpertPolicy
+
+            seeds = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
+            levels = {"Expert": float(final_rewards(ExpertPolicy(), env_config, seeds).mean())}
+        result = train_ppo(model, env_config, config, initial_gain=gain, log_csv=args.log, tensorboard=args.tensorboard,
+                           state_path=args.out.with_suffix(".state.pt"), resume=args.resume, curve_png=args.curve,
+                           levels=levels)
+        save_checkpoint(args.out, result.model,
+                        rl_metadata(env_config, result, config, command, str(args.init) if args.init else None,
+                                    metadata, gain))
+    print(f"best validation mean final J {result.best_validation:.2f} at iteration {result.best_iteration} "
+          f"({result.env_steps} env steps, {result.seconds:.0f} s); wrote {args.out}")
+
+
+COMMANDS = {"generate": _generate, "train": _train, "dagger": _dagger, "gain": _choose_gain, "rl": _run_rl}
 
 
 if __name__ == "__main__":

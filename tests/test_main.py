@@ -31,7 +31,7 @@ def test_main_job_writes_table_comparison_and_pictures(tmp_path, capsys):
     assert "GNN (K=2)" in printed and "beats Lloyd" in printed
     comparison = json.loads((tmp_path / "comparison.json").read_text())
     assert set(comparison) == {"GNN (K=2)", "GNN (K=2, DAgger)", "GNN (K=2, area offsets)",
-                               "GNN (K=2, area offsets, DAgger)"}
+                               "GNN (K=2, area offsets, DAgger)", "GNN (K=2, RL)", "GNN (K=2, area offsets, RL)"}
     for row in comparison.values():
         for figure in ("beats_lloyd", "gap_closed_mean", "gap_closed_median"):
             low, high = row[f"{figure}_ci95"]

@@ -1,0 +1,228 @@
+"""`CoverageTorchRLEnv`: B coverage environments as one batched TorchRL `EnvBase` over a `CoverageSim`.
+
+Needs the ``[torchrl]`` extra (torchrl, tensordict), imported when this module is imported::
+
+    from coverage_env.torchrl_env import CoverageTorchRLEnv
+    env = CoverageTorchRLEnv(num_envs=256, reward_mode="delta")
+    env.set_seed(0)                      # environment b's first episode has seed 0 + b
+    rollout = env.rollout(64, policy)    # (256, 64) steps; or torchrl.collectors.Collector (auto-reset)
+
+(torchrl 0.15 names its single-process collector `Collector`, formerly `SyncDataCollector`; and
+`rollout` takes a probabilistic policy's mean unless run under
+``set_exploration_type(ExplorationType.RANDOM)``, as `imitation.rl` does.)
+
+One `step` moves all B environments with one `CoverageSim.step` (no per-environment Python loop).
+The layout follows TorchRL's multi-agent convention (as its VMAS and PettingZoo wrappers): one
+group "robots" whose entries have batch shape (B, N):
+
+======================================  ==============  ================================================
+key                                     shape           meaning
+======================================  ==============  ================================================
+("robots", "observation")               (B, N, 3) f32   [p - c(r), m(r)], the paper's input (`CoverageSim.features`)
+("robots", "area_offsets")              (B, N, 2) f32   p - g (`CoverageSim.area_offsets`; `area_offsets=False` leaves it out)
+("robots", "action")                    (B, N, 2) f32   displacement, scaled down to ``max_speed`` by the sim
+("robots", "reward")                    (B, N, 1) f32   the team reward (every robot the same), ``reward_mode``
+("robots", "done"/"terminated"/         (B, N, 1) bool  per robot; robots never fail, so terminated is False
+"truncated")                                            and truncated = done = the episode reached ``max_cycles``
+"done"/"terminated"/"truncated"         (B, 1) bool     the same per environment (what collectors reset on)
+"adjacency"                             (B, N, N) bool  Voronoi (Delaunay) neighbours, the GNN's graph
+"positions"                             (B, N, 2) f64   robot positions (the GNN's edge weights C‖pᵢ − pⱼ‖)
+"state"                                 (B, 5N+2+4K)    global state for a centralized critic (float32): positions
+                                                        (2N, divided by the domain's larger extent), features
+                                                        (3N), t / T, J / 100, and the privileged density: the K
+                                                        mixture means (2K, scaled as the positions), widths (K)
+                                                        and weights (K) (K = 0 for a user raster)
+"coverage"                              (B, 1) f64      the coverage J at the current positions
+======================================  ==============  ================================================
+
+Resetting: `reset()` resets every environment; a tensordict with ``"_reset"`` (B, 1) (or
+``("robots", "_reset")`` (B, N, 1), any robot) resets those environments only, which is what
+TorchRL's collectors do when an episode ends (auto-reset). Seeding: `set_seed(s)` makes the next
+reset of environment b start the episode of seed s + b (`CoverageSim.reset`'s per-environment seed,
+so the episode is the one `CoverageEnv.reset(seed=s + b)` and `benchmarks.evaluate` give, whatever
+B is); later resets of b keep drawing from b's own generator. `reset_with_seeds(seeds)` starts the
+episodes of given seeds (a fixed validation set).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from coverage_env.config import CoverageConfig
+from coverage_env.extras import require
+from coverage_env.sim import CoverageSim
+
+torch = require("torch")
+tensordict = require("tensordict")
+require("torchrl")
+from tensordict import TensorDict, TensorDictBase  # noqa: E402
+from torchrl.data import Bounded, Categorical, Composite, Unbounded  # noqa: E402
+from torchrl.envs import EnvBase  # noqa: E402
+
+__all__ = ["GROUP", "CoverageTorchRLEnv", "STATE_J_SCALE"]
+
+#: The name of the agent group (TorchRL's multi-agent convention).
+GROUP = "robots"
+#: J is divided by this in "state" (J of the paper config is about -50 .. -400).
+STATE_J_SCALE = 100.0
+
+
+class CoverageTorchRLEnv(EnvBase):
+    """B coverage environments of one `CoverageConfig` as a batched TorchRL env (see the module doc).
+
+    Args:
+        config: the env config (default the paper's); `fields` replace its fields (e.g. ``reward_mode``).
+        num_envs: B.
+        area_offsets: also return ("robots", "area_offsets") (costs about a third of a step at B = 256).
+        device: torch device of the tensors (the sim runs on the CPU in numpy).
+    """
+
+    def __init__(self, config: CoverageConfig | None = None, num_envs: int = 1, area_offsets: bool = True,
+                 device: Any = "cpu", **fields: Any) -> None:
+        if config is None:
+            config = CoverageConfig.from_kwargs(**fields)
+        elif fields:
+            config = config.replace(**fields)
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r}: must be an integer >= 1")
+        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]), allow_done_after_reset=False)
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.n_robots = config.n_robots
+        self.with_area_offsets = bool(area_offsets)
+        self.sim = CoverageSim(config, n_envs=self.num_envs)
+        x0, y0, x1, y1 = self.sim.domain.bounds
+        self.position_scale = float(max(x1 - x0, y1 - y0))
+        self._next_seeds: list[int | None] = [None] * self.num_envs
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    @property
+    def state_size(self) -> int:
+        return 5 * self.n_robots + 2 + 4 * self.sim.means.shape[1]
+
+    def _make_specs(self) -> None:
+        b, n, dev = self.num_envs, self.n_robots, self.device
+        low, high = self.sim.feature_bounds()
+        robots = {
+            "observation": Bounded(torch.as_tensor(low).expand(b, n, 3).clone(),
+                                   torch.as_tensor(high).expand(b, n, 3).clone(), shape=(b, n, 3),
+                                   dtype=torch.float32, device=dev),
+        }
+        if self.with_area_offsets:
+            robots["area_offsets"] = Unbounded(shape=(b, n, 2), dtype=torch.float32, device=dev)
+        self.observation_spec = Composite(
+            {
+                GROUP: Composite(robots, shape=(b, n), device=dev),
+                "adjacency": Categorical(2, shape=(b, n, n), dtype=torch.bool, device=dev),
+                "positions": Unbounded(shape=(b, n, 2), dtype=torch.float64, device=dev),
+                "state": Unbounded(shape=(b, self.state_size), dtype=torch.float32, device=dev),
+                "coverage": Unbounded(shape=(b, 1), dtype=torch.float64, device=dev),
+            },
+            shape=(b,), device=dev,
+        )
+        speed = float(self.config.max_speed)
+        self.action_spec = Composite(
+            {GROUP: Composite({"action": Bounded(-speed, speed, shape=(b, n, 2), dtype=torch.float32, device=dev)},
+                              shape=(b, n), device=dev)},
+            shape=(b,), device=dev,
+        )
+        self.reward_spec = Composite(
+            {GROUP: Composite({"reward": Unbounded(shape=(b, n, 1), dtype=torch.float32, device=dev)},
+                              shape=(b, n), device=dev)},
+            shape=(b,), device=dev,
+        )
+        flags = ("done", "terminated", "truncated")
+        self.done_spec = Composite(
+            {
+                **{key: Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev) for key in flags},
+                GROUP: Composite({key: Categorical(2, shape=(b, n, 1), dtype=torch.bool, device=dev) for key in flags},
+                                 shape=(b, n), device=dev),
+            },
+            shape=(b,), device=dev,
+        )
+
+    # -------------------------------------------------------------- seeding
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            self._next_seeds = [None] * self.num_envs
+        else:
+            self._next_seeds = [int(seed) + b for b in range(self.num_envs)]
+
+    def reset_with_seeds(self, seeds: Sequence[int]) -> TensorDictBase:
+        """Reset every environment, environment b to the episode of `seeds[b]`."""
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"reset_with_seeds: got {len(seeds)} seeds for {self.num_envs} environments")
+        self._next_seeds = seeds
+        return self.reset()
+
+    # --------------------------------------------------------------- episodes
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        mask = None
+        if tensordict is not None:
+            parts = []
+            if "_reset" in tensordict.keys():
+                parts.append(tensordict.get("_reset").reshape(self.num_envs, -1).any(-1))
+            if (GROUP, "_reset") in tensordict.keys(include_nested=True):
+                parts.append(tensordict.get((GROUP, "_reset")).reshape(self.num_envs, -1).any(-1))
+            if parts:
+                mask = parts[0]
+                for part in parts[1:]:
+                    mask = mask | part
+        indices = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask.cpu().numpy())
+        if len(indices):
+            seeds = [self._next_seeds[i] for i in indices]
+            self.sim.reset(seeds=seeds, env_indices=indices)
+            for i in indices:
+                self._next_seeds[i] = None
+        return self._observation(done=torch.zeros(self.num_envs, dtype=torch.bool))
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get((GROUP, "action"))
+        rewards = self.sim.step(action.detach().cpu().numpy())  # validates (finite, shape) and clips the speed
+        done = torch.from_numpy(self.sim.truncated())
+        out = self._observation(done=done)
+        reward = torch.from_numpy(rewards.astype(np.float32))
+        out.set((GROUP, "reward"), reward.reshape(-1, 1, 1).expand(self.num_envs, self.n_robots, 1).clone().to(self.device))
+        return out
+
+    def _observation(self, done: torch.Tensor) -> TensorDictBase:
+        b, n, sim = self.num_envs, self.n_robots, self.sim
+        features = sim.features()
+        group = {"observation": torch.from_numpy(features)}
+        if self.with_area_offsets:
+            group["area_offsets"] = torch.from_numpy(sim.area_offsets())
+        done_agents = done.reshape(b, 1, 1).expand(b, n, 1)
+        group.update(done=done_agents.clone(), terminated=torch.zeros(b, n, 1, dtype=torch.bool),
+                     truncated=done_agents.clone())
+        state = np.concatenate(
+            [sim.positions.reshape(b, -1) / self.position_scale, features.reshape(b, -1),
+             (sim.steps / self.config.max_cycles)[:, None], sim.reward[:, None] / STATE_J_SCALE,
+             sim.means.reshape(b, -1) / self.position_scale, sim.sigmas, sim.weights], axis=1,
+        ).astype(np.float32)
+        done = done.reshape(b, 1)
+        out = TensorDict(
+            {
+                GROUP: TensorDict(group, batch_size=(b, n)),
+                "adjacency": torch.from_numpy(sim.moments.adjacency.copy()),
+                "positions": torch.from_numpy(sim.positions.copy()),
+                "state": torch.from_numpy(state),
+                "coverage": torch.from_numpy(sim.reward.copy()).reshape(b, 1),
+                "done": done.clone(),
+                "terminated": torch.zeros(b, 1, dtype=torch.bool),
+                "truncated": done.clone(),
+            },
+            batch_size=(b,),
+        )
+        return out.to(self.device) if self.device is not None and self.device != torch.device("cpu") else out
+
+    # -------------------------------------------------------------- helpers
+    @property
+    def max_speed(self) -> float:
+        return float(self.config.max_speed)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_envs={self.num_envs}, n_robots={self.n_robots}, reward_mode={self.config.reward_mode!r})"

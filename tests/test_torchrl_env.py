@@ -1,0 +1,136 @@
+"""The batched TorchRL env (`coverage_env.torchrl_env`): specs, bit-for-bit agreement with single
+envs, partial reset, seeding and auto-reset in a collector."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torchrl")
+import torch  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from coverage_env.config import CoverageConfig  # noqa: E402
+from coverage_env.env import CoverageEnv  # noqa: E402
+from coverage_env.sim import CoverageSim  # noqa: E402
+from coverage_env.torchrl_env import GROUP, CoverageTorchRLEnv  # noqa: E402
+
+CONFIG = CoverageConfig(max_cycles=6, reward_mode="delta")
+
+
+def test_check_env_specs_and_layout():
+    env = CoverageTorchRLEnv(CONFIG, num_envs=3)
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    n = CONFIG.n_robots
+    assert td[GROUP, "observation"].shape == (3, n, 3) and td[GROUP, "area_offsets"].shape == (3, n, 2)
+    assert td["adjacency"].shape == (3, n, n) and td["adjacency"].dtype == torch.bool
+    assert td["positions"].shape == (3, n, 2) and td["state"].shape == (3, env.state_size)
+    assert env.full_action_spec[GROUP, "action"].shape == (3, n, 2)
+    assert env.full_reward_spec[GROUP, "reward"].shape == (3, n, 1)
+    assert set(env.done_keys) == {"done", "terminated", "truncated", (GROUP, "done"), (GROUP, "terminated"),
+                                  (GROUP, "truncated")}
+    check_env_specs(CoverageTorchRLEnv(CONFIG, num_envs=2, area_offsets=False), seed=1)
+
+
+def test_batched_rollout_equals_single_sims_bit_for_bit():
+    b, seed = 4, 123
+    env = CoverageTorchRLEnv(CONFIG, num_envs=b)
+    env.set_seed(seed)
+    td = env.reset()
+    singles = [CoverageSim(CONFIG, n_envs=1) for _ in range(b)]
+    for i, sim in enumerate(singles):
+        sim.reset(seeds=[seed + i])
+    pz = CoverageEnv(config=CONFIG)
+    observations, _ = pz.reset(seed=seed + 2)
+    rng = np.random.default_rng(0)
+    for t in range(CONFIG.max_cycles):
+        for i, sim in enumerate(singles):
+            assert np.array_equal(td[GROUP, "observation"][i].numpy(), sim.features()[0])
+            assert np.array_equal(td[GROUP, "area_offsets"][i].numpy(), sim.area_offsets()[0])
+            assert np.array_equal(td["positions"][i].numpy(), sim.positions[0])
+            assert np.array_equal(td["adjacency"][i].numpy(), sim.moments.adjacency[0])
+            assert td["coverage"][i, 0].item() == sim.reward[0]
+        assert np.array_equal(td[GROUP, "observation"][2].numpy(), np.stack([observations[a] for a in pz.possible_agents]))
+        actions = rng.uniform(-1.5, 1.5, size=(b, CONFIG.n_robots, 2)).astype(np.float32)
+        td[GROUP, "action"] = torch.from_numpy(actions)
+        out = env.step(td)["next"]
+        for i, sim in enumerate(singles):
+            reward = sim.step(actions[i][None].astype(np.float64))
+            assert torch.equal(out[GROUP, "reward"][i], torch.full((CONFIG.n_robots, 1), np.float32(reward[0])))
+            assert out["done"][i, 0].item() == bool(sim.truncated()[0]) == (t == CONFIG.max_cycles - 1)
+            assert out[GROUP, "done"][i].all().item() == out["done"][i, 0].item()
+            assert not out["terminated"][i].any() and not out[GROUP, "terminated"][i].any()
+        observations, rewards, _, _, _ = pz.step(dict(zip(pz.possible_agents, actions[2])))
+        assert np.float32(rewards["robot_0"]) == out[GROUP, "reward"][2, 0, 0].item()
+        td = out.clone()
+    for i, sim in enumerate(singles):
+        assert np.array_equal(td["positions"][i].numpy(), sim.positions[0])
+
+
+def test_seeds_independent_of_batch_size_and_reset_with_seeds():
+    small, large = CoverageTorchRLEnv(CONFIG, num_envs=1), CoverageTorchRLEnv(CONFIG, num_envs=5)
+    large.set_seed(40)
+    big = large.reset()
+    small.set_seed(43)
+    one = small.reset()
+    assert torch.equal(big["positions"][3], one["positions"][0])
+    again = large.reset_with_seeds([43, 0, 1, 2, 3])
+    assert torch.equal(again["positions"][0], one["positions"][0])
+    with pytest.raises(ValueError):
+        large.reset_with_seeds([1, 2])
+
+
+def test_partial_reset_only_touches_masked_envs():
+    from tensordict import TensorDict
+
+    env = CoverageTorchRLEnv(CONFIG, num_envs=3)
+    env.set_seed(7)
+    td = env.reset()
+    for _ in range(2):
+        td[GROUP, "action"] = torch.full((3, CONFIG.n_robots, 2), 0.5)
+        td = env.step_mdp(env.step(td))
+    before = td["positions"].clone()
+    # as a collector does: the current data with the mask (TorchRL keeps the unmasked rows of it)
+    fresh = env.reset(td.clone().set("_reset", torch.tensor([[False], [True], [False]])))
+    assert env.sim.steps.tolist() == [2, 0, 2]
+    assert torch.equal(fresh["positions"][[0, 2]], before[[0, 2]])
+    # env 1 started its next episode from its own generator: the second episode of seed 8
+    reference = CoverageSim(CONFIG, n_envs=1)
+    reference.reset(seeds=[8])
+    reference.reset()
+    assert np.array_equal(fresh["positions"][1].numpy(), reference.positions[0])
+    # the group-level reset key (any robot) works too
+    group_mask = torch.zeros(3, CONFIG.n_robots, 1, dtype=torch.bool)
+    group_mask[2, 4] = True
+    env.reset(fresh.clone().set((GROUP, "_reset"), group_mask))
+    assert env.sim.steps.tolist() == [2, 0, 0]
+
+
+def test_collector_auto_resets_finished_episodes():
+    from torchrl.collectors import Collector
+
+    b, horizon = 2, CONFIG.max_cycles
+    env = CoverageTorchRLEnv(CONFIG, num_envs=b, area_offsets=False)
+    env.set_seed(0)
+    collector = Collector(env, None, frames_per_batch=b * 2 * horizon, total_frames=b * 2 * horizon)
+    data = next(iter(collector))
+    collector.shutdown()
+    assert data.shape == (b, 2 * horizon)
+    done = data["next", "done"][..., 0]
+    assert done[:, horizon - 1].all() and done.sum() == 2 * b
+    # after the end, the next episode of env i is the second one of seed i
+    for i in range(b):
+        reference = CoverageSim(CONFIG, n_envs=1)
+        reference.reset(seeds=[i])
+        assert np.array_equal(data["positions"][i, 0].numpy(), reference.positions[0])
+        reference.reset()
+        assert np.array_equal(data["positions"][i, horizon].numpy(), reference.positions[0])
+
+
+def test_bad_actions_are_refused():
+    env = CoverageTorchRLEnv(CONFIG, num_envs=2)
+    td = env.reset()
+    td[GROUP, "action"] = torch.full((2, CONFIG.n_robots, 2), float("nan"))
+    with pytest.raises(ValueError, match="not finite"):
+        env.step(td)
