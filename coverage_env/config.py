@@ -16,7 +16,7 @@ import numpy as np
 from coverage_env.files import jsonable
 
 #: Radius of the disk the robots start in. Chosen so that Lloyd's limited-range law covers
-#: 40-50 % of the peaks at t = 64 (paper: 45 %); see README "Calibration of init_spread".
+#: 40-50 % of the peaks at t = 64 (paper: 45 %); see docs/calibration.md.
 CALIBRATED_INIT_SPREAD = 4.5
 
 REWARD_MODES = ("coverage", "delta")

@@ -2,7 +2,7 @@
 Voronoi-neighbour (Delaunay) graph. Pure arrays in, pure arrays out; nothing here knows about
 environments.
 
-Algorithm (DESIGN.md, "The kernel"):
+Algorithm (docs/design.md, "The kernel"):
 
 1. For each robot i, clip a large box (the domain's bounds grown by 100 diameters) by the bisector
    half-planes {q : (p_j - p_i) · (q - (p_i + p_j) / 2) <= 0} of every other robot j. The cell that

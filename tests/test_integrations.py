@@ -94,7 +94,7 @@ def _torchrl():
 _TORCHRL_INFO_REASON = (
     "torchrl 0.15 PettingZooWrapper._init_env makes an Unbounded spec of torch.as_tensor(value).shape "
     "for every info value and torch.stack()s the specs over the agent group, so every info value must "
-    "be numeric with one fixed shape for all agents and steps. CoverageEnv's infos (as DESIGN.md "
+    "be numeric with one fixed shape for all agents and steps. CoverageEnv's infos (as its docstring "
     "specifies them) break this twice: "
 )
 
