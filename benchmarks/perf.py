@@ -229,6 +229,39 @@ def coveragecontrol_state_bytes(repeats: int) -> tuple[float, str]:
                              f"{32 * 1024 * 1024 * 4:,}; all state {sum(sizes.values()):,} B)")
 
 
+def torchrl_env_steps_per_second(repeats: int) -> tuple[float, str]:
+    """Env steps/s of `CoverageTorchRLEnv` at B = 256 with random actions, beside SuperSuit +
+    SB3's vectorized route over the same PettingZoo env (256 copies, one agent slot per robot),
+    both measured here, in this call."""
+    import supersuit
+
+    from coverage_env.torchrl_env import CoverageTorchRLEnv
+
+    batch, steps = 256, 16
+    env = CoverageTorchRLEnv(num_envs=batch)
+    state = {"td": env.reset()}
+
+    def torchrl_steps() -> None:
+        td = state["td"]
+        for _ in range(steps):
+            td = env.step_mdp(env.rand_step(td))
+        state["td"] = td
+
+    vec = supersuit.concat_vec_envs_v1(supersuit.pettingzoo_env_to_vec_env_v1(CoverageEnv()), batch, num_cpus=0,
+                                       base_class="stable_baselines3")
+    vec.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (vec.num_envs, 2)).astype(np.float32)
+
+    def supersuit_steps() -> None:
+        for _ in range(steps):
+            vec.step(actions)
+
+    ours = batch * steps / median_seconds(torchrl_steps, repeats)
+    theirs = batch * steps / median_seconds(supersuit_steps, repeats)
+    return ours, (f"env steps/s, TorchRL env B={batch}; SuperSuit+SB3 route {theirs:,.0f}: "
+                  f"{ours / theirs:.1f}x (target >= 10x)")
+
+
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "env_step": env_steps_per_second,
     "sim_batched": sim_robot_steps_per_second,
@@ -243,6 +276,7 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "coveragecontrol_step_1": coveragecontrol_step_1_ms,
     "coveragecontrol_step_16": coveragecontrol_step_16_ms,
     "coveragecontrol_state": coveragecontrol_state_bytes,
+    "torchrl_env": torchrl_env_steps_per_second,
 }
 
 
