@@ -176,7 +176,6 @@ def test_coveragecontrol_raster_and_cost_match_independent_per_pixel_computation
     config = CoverageConfig.coveragecontrol()
     sim = CoverageSim(config)
     sim.reset(seeds=[11])
-    domain = sim.domain
     means, sigmas, weights = sim.means[0], sim.sigmas[0], sim.weights[0]
     assert (sigmas >= 40).all() and (sigmas <= 50).all()
     # independent raster: Σ_k w_k ∫_pixel N(μ_k, σ_k²), erf form, truncated at 2σ from the midpoint

@@ -82,8 +82,6 @@ def test_seeds_independent_of_batch_size_and_reset_with_seeds():
 
 
 def test_partial_reset_only_touches_masked_envs():
-    from tensordict import TensorDict
-
     env = CoverageTorchRLEnv(CONFIG, num_envs=3)
     env.set_seed(7)
     td = env.reset()
