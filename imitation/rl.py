@@ -21,8 +21,7 @@ Algorithm (TorchRL's pieces: `coverage_env.torchrl_env.CoverageTorchRLEnv`, `Pro
 * **Critic** (centralized): an MLP over the env's global "state" (positions, features, t / T, J,
   and the density's mixture parameters: privileged, used in training only), one value per
   environment shared by its robots (the team reward). Without the density the critic cannot
-  tell a good episode from a lucky one; the one fine-tuning run without it degraded its start
-  (docs/rl.md). A first `critic_warmup`
+  tell a good episode from a lucky one (docs/rl.md compares the two). A first `critic_warmup`
   iterations update the critic only, so that a fine-tuned actor is not moved by a random critic.
 * **Reward**: delta J (``reward_mode="delta"``) with γ = 1: the return from t = 0 is
   J(p_T) − J(p_0), the evaluation's final J up to a constant the policy cannot change, so PPO
