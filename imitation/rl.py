@@ -253,7 +253,6 @@ def train_ppo(
     """
     import warnings
 
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
     # The advantage is (…, N, 1) for a batch (…): normalizing over robots too is what we want.
@@ -280,11 +279,8 @@ def train_ppo(
     gae = loss_module.value_estimator
     actor_keys = actor.module[0].in_keys
     initial_net = GNNActorNet(initial, env.max_speed, 1.0)
-    actor_params = list(net.parameters())
-    critic_params = list(critic_net.parameters())
-    actor_opt = torch.optim.Adam(actor_params, lr=config.lr)
-    critic_opt = torch.optim.Adam(critic_params, lr=config.critic_lr)
-    accumulate = config.actor_full_batch
+    actor_opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+    critic_opt = torch.optim.Adam(critic_net.parameters(), lr=config.critic_lr)
 
     val_first, val_count = config.validation_seeds
     val_seeds = list(range(val_first, val_first + val_count))
@@ -343,65 +339,14 @@ def train_ppo(
         bc = config.bc_coef * max(0.0, 1.0 - frac / config.bc_decay)
         tick = time.perf_counter()
         seeds = [config.first_seed + it * config.num_envs + b for b in range(config.num_envs)]
-        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):  # sample (rollout's default: the mean)
-            data = env.rollout(horizon, actor, tensordict=env.reset_with_seeds(seeds), auto_reset=False,
-                               break_when_any_done=False)
-            # The horizon is part of the task: no bootstrap past the last step.
-            for key in (("next", GROUP, "terminated"), ("next", "terminated")):
-                data.set(key, data.get(key[:-1] + ("done",)).clone())
-            data.set(("next", GROUP, "reward"), data.get(("next", GROUP, "reward")) * config.reward_scale)
-            gae(data)
-            if bc > 0:
-                data.set((GROUP, "init_loc"), initial_net(*(data.get(key) for key in actor_keys))[0])
+        data = _collect(env, actor, seeds, horizon, config.reward_scale, gae, initial_net if bc > 0 else None,
+                        actor_keys)
         collect_s = time.perf_counter() - tick
         final_j = data.get(("next", "coverage"))[:, -1, 0]
         flat = data.reshape(-1)
         tick = time.perf_counter()
-        sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "loss_bc": 0.0}
-        updates = 0
-        critic_only = it < config.critic_warmup
-        for _ in range(config.epochs):
-            order = torch.randperm(flat.shape[0])
-            for begin in range(0, flat.shape[0], config.minibatch):
-                batch = flat[order[begin:begin + config.minibatch]]
-                losses = loss_module(batch)
-                loss = losses["loss_critic"]
-                if not critic_only:
-                    loss = loss + losses["loss_objective"] + losses.get("loss_entropy", torch.zeros(()))
-                    if bc > 0:
-                        loc = net(*(batch.get(key) for key in actor_keys))[0]
-                        bc_loss = ((loc - batch.get((GROUP, "init_loc"))) ** 2).sum(-1).mean()
-                        loss = loss + bc * bc_loss
-                        sums["loss_bc"] += float(bc_loss.detach())
-                if not torch.isfinite(loss):
-                    raise TrainingDiverged(f"PPO iteration {it}: the loss is {float(loss.detach())}")
-                critic_opt.zero_grad(set_to_none=True)
-                if not accumulate:
-                    actor_opt.zero_grad(set_to_none=True)
-                if accumulate:
-                    # the actor's gradient is summed over the epoch (one step per epoch); the critic's is per minibatch
-                    critic_part = losses["loss_critic"]
-                    actor_part = loss - critic_part
-                    critic_part.backward(retain_graph=not critic_only)
-                    if not critic_only:
-                        (actor_part * batch.shape[0] / flat.shape[0]).backward()
-                else:
-                    loss.backward()
-                torch.nn.utils.clip_grad_norm_(critic_params, config.max_grad_norm)
-                critic_opt.step()
-                last_minibatch = begin + config.minibatch >= flat.shape[0]
-                if not critic_only and (not accumulate or last_minibatch):
-                    torch.nn.utils.clip_grad_norm_(actor_params, config.max_grad_norm)
-                    actor_opt.step()
-                    actor_opt.zero_grad(set_to_none=True)
-                bad = [n for n, p in list(net.named_parameters()) + list(critic_net.named_parameters())
-                       if not torch.isfinite(p).all()]
-                if bad:
-                    raise TrainingDiverged(f"PPO iteration {it}: non-finite weights in {', '.join(bad)}")
-                for key in ("loss_objective", "loss_critic", "loss_entropy"):
-                    if key in losses.keys():
-                        sums[key] += float(losses[key].detach())
-                updates += 1
+        sums, updates = _update(flat, loss_module, net, critic_net, (actor_opt, critic_opt), config,
+                                it < config.critic_warmup, bc, actor_keys, it)
         update_s = time.perf_counter() - tick
         state["iteration"] = it + 1
         row = {"iteration": it + 1, "env_steps": (it + 1) * steps_per_iter,
@@ -441,6 +386,78 @@ def train_ppo(
     result = RLResult(best, state["best_validation"], state["best_iteration"], state["history"],
                       state["elapsed"], state["iteration"] * steps_per_iter, state["levels"], env_config.n_robots)
     return result
+
+
+def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, gae, initial_net, actor_keys):
+    """One full episode per env, sampled from `actor` (not its mean), with GAE advantages; the
+    horizon counts as terminal (no bootstrap past T); with `initial_net`, the initial policy's mean
+    is stored for the BC term."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        data = env.rollout(horizon, actor, tensordict=env.reset_with_seeds(seeds), auto_reset=False,
+                           break_when_any_done=False)
+        for key in (("next", GROUP, "terminated"), ("next", "terminated")):
+            data.set(key, data.get(key[:-1] + ("done",)).clone())
+        data.set(("next", GROUP, "reward"), data.get(("next", GROUP, "reward")) * reward_scale)
+        gae(data)
+        if initial_net is not None:
+            data.set((GROUP, "init_loc"), initial_net(*(data.get(key) for key in actor_keys))[0])
+    return data
+
+
+def _update(flat, loss_module, net, critic_net, optimizers, config: RLConfig, critic_only: bool, bc: float,
+            actor_keys, it: int) -> tuple[dict[str, float], int]:
+    """`config.epochs` passes of minibatch PPO over the flattened batch `flat`: the critic every
+    minibatch; the actor too unless `critic_only`, every minibatch or, with `actor_full_batch`,
+    once per epoch on the summed gradient. Returns the summed losses and the number of updates;
+    non-finite losses or weights raise `TrainingDiverged` naming iteration `it`."""
+    actor_opt, critic_opt = optimizers
+    sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "loss_bc": 0.0}
+    updates = 0
+    for _ in range(config.epochs):
+        order = torch.randperm(flat.shape[0])
+        for begin in range(0, flat.shape[0], config.minibatch):
+            batch = flat[order[begin:begin + config.minibatch]]
+            losses = loss_module(batch)
+            loss = losses["loss_critic"]
+            if not critic_only:
+                loss = loss + losses["loss_objective"] + losses.get("loss_entropy", torch.zeros(()))
+                if bc > 0:
+                    loc = net(*(batch.get(key) for key in actor_keys))[0]
+                    bc_loss = ((loc - batch.get((GROUP, "init_loc"))) ** 2).sum(-1).mean()
+                    loss = loss + bc * bc_loss
+                    sums["loss_bc"] += float(bc_loss.detach())
+            if not torch.isfinite(loss):
+                raise TrainingDiverged(f"PPO iteration {it}: the loss is {float(loss.detach())}")
+            critic_opt.zero_grad(set_to_none=True)
+            if not config.actor_full_batch:
+                actor_opt.zero_grad(set_to_none=True)
+            if config.actor_full_batch:
+                # the actor's gradient is summed over the epoch (one step per epoch); the critic's is per minibatch
+                critic_part = losses["loss_critic"]
+                actor_part = loss - critic_part
+                critic_part.backward(retain_graph=not critic_only)
+                if not critic_only:
+                    (actor_part * batch.shape[0] / flat.shape[0]).backward()
+            else:
+                loss.backward()
+            torch.nn.utils.clip_grad_norm_(list(critic_net.parameters()), config.max_grad_norm)
+            critic_opt.step()
+            last_minibatch = begin + config.minibatch >= flat.shape[0]
+            if not critic_only and (not config.actor_full_batch or last_minibatch):
+                torch.nn.utils.clip_grad_norm_(list(net.parameters()), config.max_grad_norm)
+                actor_opt.step()
+                actor_opt.zero_grad(set_to_none=True)
+            bad = [n for n, p in list(net.named_parameters()) + list(critic_net.named_parameters())
+                   if not torch.isfinite(p).all()]
+            if bad:
+                raise TrainingDiverged(f"PPO iteration {it}: non-finite weights in {', '.join(bad)}")
+            for key in ("loss_objective", "loss_critic", "loss_entropy"):
+                if key in losses.keys():
+                    sums[key] += float(losses[key].detach())
+            updates += 1
+    return sums, updates
 
 
 def _save_state(path: Path, net, critic_net, optimizers, initial, state: dict) -> None:
