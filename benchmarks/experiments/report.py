@@ -31,7 +31,7 @@ def write_report(out: Path) -> Path:
         for name, row in data["summary"].items():
             paper_peaks = paper["peaks"].get(name)
             lines.append(f"| {name} | {row['mean_final_reward']:.1f} | {row['median_final_reward']:.1f} | "
-                         f"{paper[name]} | {100 * row['mean_final_peaks_covered']:.0f} % | "
+                         f"{paper.get(name, '')} | {100 * row['mean_final_peaks_covered']:.0f} % | "
                          f"{'' if paper_peaks is None else f'{100 * paper_peaks:.0f} %'} |")
         adv = data["final_advantage"]
         lines += ["", f"Final reward advantage GNN − Lloyd: mean {adv['mean']:.1f} ± {adv['stderr']:.1f} (s.e.), "

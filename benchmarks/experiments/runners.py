@@ -18,7 +18,7 @@ from benchmarks.baselines import write_results
 from benchmarks.experiments.context import Context
 from benchmarks.models import ResolvedModel
 from coverage_env.domain import Domain, l_shaped_room
-from coverage_env.files import write_json_atomic
+from coverage_env.files import sha256_file, write_json_atomic
 from policies import LloydPolicy
 from policies.rollout import rollout
 
@@ -34,6 +34,28 @@ PAPER = {
 }
 
 
+#: The shipped PPO fine-tuning of the paper-input K = 2 model, added to exp1 and exp2 as its own row.
+FINE_TUNED = ("GNN (K=2, RL)", "paper-k2-rl")
+
+
+def _fine_tuned(ctx: Context) -> tuple[Any, str] | None:
+    """(policy, identity) of the shipped `FINE_TUNED` model, if this run uses shipped models and
+    the model was trained for the run's config; None otherwise (its row is left out)."""
+    from policies.gnn import GNNPolicy, checkpoint
+
+    if not ctx.models.use_shipped:
+        return None
+    directory = Path(checkpoint.CHECKPOINT_DIR if ctx.models.shipped_dir is None else ctx.models.shipped_dir)
+    path = directory / f"{FINE_TUNED[1]}.pt"
+    if not path.is_file():
+        return None
+    try:
+        policy = GNNPolicy.from_checkpoint(path, expected_config=ctx.base)
+    except ValueError:
+        return None
+    return policy, f"shipped:{FINE_TUNED[1]}:{sha256_file(path)[:12]}"
+
+
 def exp1(ctx: Context) -> dict:
     """Experiment 1: Lloyd vs GNN (K = 2) vs expert on the paper config."""
     folder = ctx.folder("exp1")
@@ -42,8 +64,11 @@ def exp1(ctx: Context) -> dict:
     results = {
         "Lloyd": ctx.evaluate(folder, "Lloyd", LloydPolicy(), "lloyd", ctx.base),
         "GNN (K=2)": ctx.evaluate(folder, "GNN (K=2)", model.policy_copy(), model.identity, ctx.base),
-        "Expert": ctx.evaluate(folder, "Expert", expert, expert_id, ctx.base),
     }
+    fine_tuned = _fine_tuned(ctx)
+    if fine_tuned is not None:
+        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], fine_tuned[0], fine_tuned[1], ctx.base)
+    results["Expert"] = ctx.evaluate(folder, "Expert", expert, expert_id, ctx.base)
     title = f"Experiment 1: N={ctx.base.n_robots}, r={ctx.base.sensing_radius:g}, {ctx.trials} trials"
     write_results(results, folder, title)
     figures.reward_advantage(results["Lloyd"], results["GNN (K=2)"], results["Expert"],
@@ -76,6 +101,13 @@ def exp2(ctx: Context) -> dict:
     ablated = "GNN (K=2, no communication)"
     results[ablated] = ctx.evaluate(folder, ablated, models[2].policy_copy(communication=False),
                                     models[2].identity + ":no-communication", ctx.base)
+    fine_tuned = _fine_tuned(ctx)
+    if fine_tuned is not None:
+        policy, identity = fine_tuned
+        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], policy, identity, ctx.base)
+        silent = f"{FINE_TUNED[0][:-1]}, no communication)"
+        ablated_policy = type(policy)(policy.model, communication=False, action_gain=policy.action_gain)
+        results[silent] = ctx.evaluate(folder, silent, ablated_policy, identity + ":no-communication", ctx.base)
     title = f"Experiment 2: communication, N={ctx.base.n_robots}, r={ctx.base.sensing_radius:g}, {ctx.trials} trials"
     write_results(results, folder, title)
     figures.communication(results, folder / "communication.png", title)
