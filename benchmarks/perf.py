@@ -232,13 +232,14 @@ def coveragecontrol_state_bytes(repeats: int) -> tuple[float, str]:
 def torchrl_env_steps_per_second(repeats: int) -> tuple[float, str]:
     """Env steps/s of `CoverageTorchRLEnv` at B = 256 with random actions, beside SuperSuit +
     SB3's vectorized route over the same PettingZoo env (256 copies, one agent slot per robot),
-    both measured here, in this call."""
+    both measured here, in this call. Both give the paper's observations only (the TorchRL env
+    without its optional area offsets, which cost one more kernel call per step)."""
     import supersuit
 
     from coverage_env.torchrl_env import CoverageTorchRLEnv
 
     batch, steps = 256, 16
-    env = CoverageTorchRLEnv(num_envs=batch)
+    env = CoverageTorchRLEnv(num_envs=batch, area_offsets=False)
     state = {"td": env.reset()}
 
     def torchrl_steps() -> None:
