@@ -96,7 +96,7 @@ class Renderer:
             surface.blit(self._overlay, (0, 0))
         outline = np.clip(self._to_screen(env.sim.domain.outline), 0, [map_width - 1, map_height - 1])
         pygame.draw.lines(surface, _INK, True, outline.tolist(), 2)
-        self._draw_robots(surface, positions, np.asarray(env.trails), env.config.sensing_radius)
+        self._draw_robots(surface, positions, np.asarray(env.trails), env.config)
         self._draw_caption(surface, env)
         if self.mode == "rgb_array":
             return pygame.surfarray.pixels3d(surface).transpose(1, 0, 2).copy()
@@ -164,15 +164,21 @@ class Renderer:
         self._pygame.surfarray.blit_array(self._heatmap, pixels)
         self._density = density.copy()
 
-    def _draw_robots(self, surface: Any, positions: np.ndarray, trails: np.ndarray, radius: float) -> None:
+    def _draw_robots(self, surface: Any, positions: np.ndarray, trails: np.ndarray, config: Any) -> None:
+        """Each robot's trail, its sensor (the disk of `sensing_radius`, or the square window of
+        side `sensor_size`) and its marker."""
         pygame = self._pygame
+        radius = config.sensing_radius
         screen = self._to_screen(positions)
         paths = self._to_screen(trails) if trails.ndim == 3 else screen[None]
         clip = surface.get_clip()
         surface.set_clip((0, 0, *self._map_size))
         for i, (column, row) in enumerate(screen):
             colour = ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
-            if math.isfinite(radius) and radius > 0:
+            if config.sensor == "square":
+                side = config.sensor_size * self._scale
+                pygame.draw.rect(surface, colour, (column - side / 2, row - side / 2, side, side), 1)
+            elif math.isfinite(radius) and radius > 0:
                 pygame.draw.aacircle(surface, colour, (column, row), radius * self._scale, 1)
             if len(paths) > 1:
                 pygame.draw.lines(surface, colour, False, paths[:, i].tolist(), 2)

@@ -187,3 +187,20 @@ def test_voronoi_ties_go_to_the_lower_index():
     cells = voronoi_cells(np.array([[2.0, 2.0], [5.0, 5.0], [2.0, 2.0]]), (0.0, 0.0, 8.0, 40.0))
     assert cells[2] is None
     assert _area(cells[0]) + _area(cells[1]) == pytest.approx(320.0)
+
+
+def test_a_square_sensor_is_drawn_as_its_window():
+    from coverage_env.rendering import ROBOT_COLOURS
+
+    env = CoverageEnv(render_mode="rgb_array", width=20, length=20, resolution=0.5, n_robots=1, sensor="square",
+                      sensor_size=8.0)
+    env.reset(seed=0, options={"positions": np.array([[10.0, 10.0]])})
+    frame = env.render()
+    colour = np.array(ROBOT_COLOURS[0])
+
+    def drawn(point):
+        column, row = env._renderer._to_screen(np.array([point]))[0].astype(int)
+        return bool((frame[row - 2:row + 3, column - 2:column + 3] == colour).all(axis=-1).any())
+
+    assert all(drawn(corner) for corner in ([6.0, 6.0], [14.0, 6.0], [6.0, 14.0], [14.0, 14.0]))
+    assert not drawn([10.0 + 4.0 * 0.5**0.5, 10.0 + 4.0 * 0.5**0.5])  # on the disk of the window's half side
