@@ -63,7 +63,7 @@ from tqdm.auto import tqdm
 from coverage_env.config import CoverageConfig
 from coverage_env.files import atomic_write
 from coverage_env.seeds import RL_TRAINING, VALIDATION
-from imitation.train import TrainingDiverged, checkpoint_metadata, final_rewards
+from imitation.train import TrainingDiverged, checkpoint_metadata, final_rewards, tensorboard_writer
 from policies.gnn import CoverageGNN, GNNPolicy, shift_operator
 
 __all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "speed_limited"]
@@ -146,13 +146,13 @@ class RLResult:
     seconds: float = 0.0
     env_steps: int = 0
     levels: dict = field(default_factory=dict)
+    model_robots: int | None = None
 
     def summary(self) -> dict[str, Any]:
         return {"best_validation_final_reward": self.best_validation, "best_iteration": self.best_iteration,
-                "iterations_run": max((row["iteration"] for row in self.history), default=0), "seconds": round(self.seconds, 1), "env_steps": self.env_steps,
+                "iterations_run": max((row["iteration"] for row in self.history), default=0),
+                "seconds": round(self.seconds, 1), "env_steps": self.env_steps,
                 "robot_steps": self.env_steps * (self.model_robots or 0)}
-
-    model_robots: int | None = None
 
 
 # ------------------------------------------------------------------------------------- modules
@@ -306,7 +306,7 @@ def train_ppo(
         from policies import LloydPolicy
 
         state["levels"]["Lloyd"] = float(final_rewards(LloydPolicy(), env_config, val_seeds).mean())
-    writer = _tensorboard(tensorboard)
+    writer = tensorboard_writer(tensorboard)
 
     def validate() -> float:
         policy = GNNPolicy(copy.deepcopy(model).eval(), action_gain=1.0)
@@ -501,16 +501,6 @@ def _rewrite_csv(path: Path, history: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(path) as handle:
         handle.write(buffer.getvalue().encode())
-
-
-def _tensorboard(folder: Path | None):
-    if folder is None:
-        return None
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError as error:
-        raise ValueError("TensorBoard logging needs the tensorboard package: pip install tensorboard") from error
-    return SummaryWriter(str(folder))
 
 
 def learning_curve(history: Sequence[dict], levels: dict, path: Path, title: str) -> None:

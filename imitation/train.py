@@ -147,7 +147,7 @@ def train_bc(
     steps_per_epoch = math.ceil(len(train_index) / config.batch_size)
     scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps_per_epoch)
                  if config.schedule == "cosine" else None)
-    writer = _tensorboard(tensorboard)
+    writer = tensorboard_writer(tensorboard)
     log = _CsvLog(log_csv)
     best = {"loss": math.inf, "epoch": -1, "state": None}
     history = []
@@ -285,7 +285,9 @@ class _CsvLog:
         self.started = True
 
 
-def _tensorboard(folder: Path | None):
+def tensorboard_writer(folder: Path | None):
+    """A TensorBoard `SummaryWriter` logging to `folder` (None: no logging); `ValueError` when the
+    tensorboard package is missing."""
     if folder is None:
         return None
     try:

@@ -5,9 +5,14 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.path import Path
 
+from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
 
 ENV_ID = "coverage_env/Coverage-v0"
+
+#: The short episodes and the cheap expert of the dataset and training tests.
+SMALL = CoverageConfig(max_cycles=8)
+EXPERT = {"n_runs": 2, "max_iterations": 20}
 
 
 def random_actions(env, rng, scale=1.0):

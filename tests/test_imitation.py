@@ -14,7 +14,6 @@ import pytest
 import torch
 
 from benchmarks.evaluate import evaluate_env
-from coverage_env.config import CoverageConfig
 from imitation.dagger import dagger
 from imitation.dataset import (
     ARRAYS,
@@ -26,9 +25,7 @@ from imitation.dataset import (
 )
 from imitation.train import TrainConfig, checkpoint_metadata, train_bc
 from policies.gnn import GNNConfig, GNNPolicy, load_checkpoint, save_checkpoint
-
-SMALL = CoverageConfig(max_cycles=8)
-EXPERT = {"n_runs": 2, "max_iterations": 20}
+from tests.envs import EXPERT, SMALL
 
 
 def _same(a: dict, b: dict) -> None:

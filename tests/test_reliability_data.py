@@ -11,12 +11,9 @@ import sys
 
 import pytest
 
-from coverage_env.config import CoverageConfig
 from coverage_env.files import FolderInUse, writer_lock
 from imitation.dataset import MANIFEST, DatasetError, generate, load
-
-SMALL = CoverageConfig(max_cycles=8)
-EXPERT = {"n_runs": 2, "max_iterations": 20}
+from tests.envs import EXPERT, SMALL
 
 
 @pytest.fixture(scope="module")
@@ -212,12 +209,7 @@ def test_cli_refuses_a_folder_without_manifest_in_one_line(tmp_path, capsys):
 def test_imitation_arguments_are_checked_by_argparse(argv, message, tmp_path, capsys):
     from imitation.__main__ import main
 
-    (tmp_path / "file").write_text("x")
-    with pytest.raises(SystemExit) as failure:
-        main([part.format(tmp=tmp_path) for part in argv])
-    assert failure.value.code == 2
-    assert message.format(tmp=tmp_path) in capsys.readouterr().err
-    assert not (tmp_path / "d").exists()
+    _refused_by_argparse(main, argv, message, tmp_path, capsys, never_made="d")
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -233,9 +225,14 @@ def test_imitation_arguments_are_checked_by_argparse(argv, message, tmp_path, ca
 def test_benchmark_arguments_are_checked_by_argparse(argv, message, tmp_path, capsys):
     from benchmarks.__main__ import main
 
+    _refused_by_argparse(main, argv, message, tmp_path, capsys, never_made="out")
+
+
+def _refused_by_argparse(main, argv, message, tmp_path, capsys, never_made: str) -> None:
+    """`main(argv)` exits with argparse's status 2 and `message`, and makes no output folder."""
     (tmp_path / "file").write_text("x")
     with pytest.raises(SystemExit) as failure:
         main([part.format(tmp=tmp_path) for part in argv])
     assert failure.value.code == 2
     assert message.format(tmp=tmp_path) in capsys.readouterr().err
-    assert not (tmp_path / "out").exists()
+    assert not (tmp_path / never_made).exists()

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 import torch
 
-from coverage_env.config import CoverageConfig
 from imitation.dagger import dagger
 from imitation.dataset import generate, load
 from imitation.train import TrainConfig, TrainingDiverged, train_bc, validation_loss
@@ -25,9 +24,7 @@ from policies.gnn import (
     load_checkpoint,
     save_checkpoint,
 )
-
-SMALL = CoverageConfig(max_cycles=8)
-EXPERT = {"n_runs": 2, "max_iterations": 20}
+from tests.envs import EXPERT, SMALL
 
 
 @pytest.fixture(scope="module")
