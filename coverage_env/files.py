@@ -106,7 +106,7 @@ def jsonable(value: Any) -> Any:
         return {str(key): jsonable(item) for key, item in value.items()}
     if isinstance(value, (list, tuple)):
         return [jsonable(item) for item in value]
-    if isinstance(value, np.ndarray) or type(value).__module__ == "torch" and hasattr(value, "tolist"):
+    if isinstance(value, np.ndarray) or (type(value).__module__ == "torch" and hasattr(value, "tolist")):
         return jsonable(value.tolist())
     if isinstance(value, np.generic):
         return jsonable(value.item())

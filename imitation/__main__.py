@@ -193,10 +193,15 @@ def _choose_gain(args: argparse.Namespace, command: str) -> None:
         _sweep_gains(args, command)
 
 
+def _checkpoint_env_config(metadata: dict) -> CoverageConfig:
+    """The env config a checkpoint's metadata records (the paper config where it records none)."""
+    return CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
+
+
 def _sweep_gains(args: argparse.Namespace, command: str) -> None:
     """Sweep the candidate gains of `args.checkpoint`, print the table, and with --write store the best."""
     model, metadata = load_checkpoint(args.checkpoint)
-    env_config = CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
+    env_config = _checkpoint_env_config(metadata)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     best, table = select_action_gain(model, env_config, seeds, args.gains)
     print(f"{'gain':>8}{'mean J':>10}{'s.e.':>8}{'median J':>10}")
@@ -270,7 +275,7 @@ def _run_rl(args: argparse.Namespace, command: str) -> None:
             if args.max_cycles is not None:
                 raise ValueError("--max-cycles is for a run from scratch; a fine-tuned model keeps its env config")
             model, metadata = load_checkpoint(args.init)
-            env_config = CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
+            env_config = _checkpoint_env_config(metadata)
             gain = metadata.get("action_gain", 1.0) if args.gain is None else args.gain
         else:
             import torch
@@ -289,11 +294,11 @@ def _run_rl(args: argparse.Namespace, command: str) -> None:
                           eval_every=args.eval_every, seed=args.seed, threads=args.threads)
         levels = None
         if args.expert_level:
-            from imitation.train import final_rewards
+            from imitation.train import final_reward
             from policies import ExpertPolicy
 
             seeds = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
-            levels = {"Expert": float(final_rewards(ExpertPolicy(), env_config, seeds).mean())}
+            levels = {"Expert": final_reward(ExpertPolicy(), env_config, seeds)}
         result = train_ppo(model, env_config, config, initial_gain=gain, log_csv=args.log, tensorboard=args.tensorboard,
                            state_path=args.out.with_suffix(".state.pt"), resume=args.resume, curve_png=args.curve,
                            levels=levels)

@@ -53,7 +53,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import coverage_env
-from coverage_env.config import CoverageConfig
+from coverage_env.config import CoverageConfig, is_int
 from coverage_env.domain import Domain
 from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
 from coverage_env.sim import area_offsets
@@ -294,17 +294,13 @@ def _check_shard_entry(path: Path, index: str, entry: Any) -> None:
     if entry.get("file") != expected:
         raise DatasetError(f"{where} names file {entry.get('file')!r}; it must be {expected!r} in {path.parent}")
     episodes, seeds = entry.get("episodes"), entry.get("seeds")
-    if not _is_int(episodes) or episodes < 1:
+    if not is_int(episodes) or episodes < 1:
         raise DatasetError(f"{where}: field episodes is {episodes!r}, expected an integer >= 1")
-    if not (isinstance(seeds, list) and len(seeds) == 2 and all(map(_is_int, seeds))
+    if not (isinstance(seeds, list) and len(seeds) == 2 and all(map(is_int, seeds))
             and seeds[1] - seeds[0] >= episodes):
         raise DatasetError(f"{where}: field seeds is {seeds!r}, expected [first, stop) holding its {episodes} episodes")
     if not isinstance(entry.get("sha256"), str):
         raise DatasetError(f"{where}: field sha256 is {entry.get('sha256')!r}, expected a hex digest")
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def read_manifests(folders: Path | str | Iterable[Path | str]) -> list[dict]:

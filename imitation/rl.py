@@ -63,7 +63,13 @@ from tqdm.auto import tqdm
 from coverage_env.config import CoverageConfig
 from coverage_env.files import atomic_write
 from coverage_env.seeds import RL_TRAINING, VALIDATION
-from imitation.train import TrainingDiverged, checkpoint_metadata, final_rewards, tensorboard_writer
+from imitation.train import (
+    TrainingDiverged,
+    checkpoint_metadata,
+    final_reward,
+    nonfinite_parameters,
+    tensorboard_writer,
+)
 from policies.gnn import CoverageGNN, GNNPolicy, shift_operator
 
 __all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "speed_limited"]
@@ -234,7 +240,6 @@ def train_ppo(
     env_config: CoverageConfig,
     config: RLConfig,
     initial_gain: float = 1.0,
-    out_dir: Path | None = None,
     log_csv: Path | None = None,
     tensorboard: Path | None = None,
     state_path: Path | None = None,
@@ -242,7 +247,6 @@ def train_ppo(
     curve_png: Path | None = None,
     levels: dict | None = None,
     progress: bool = True,
-    fine_tune: bool = True,
 ) -> RLResult:
     """PPO on `model` (a `CoverageGNN`, trained or freshly initialised; see the module doc).
 
@@ -299,23 +303,21 @@ def train_ppo(
         state["best_state"] = saved["best_state"]
         if log_csv is not None:
             _rewrite_csv(Path(log_csv), state["history"])
-    else:
-        if log_csv is not None and Path(log_csv).exists():
-            Path(log_csv).unlink()
     if not state["levels"].get("Lloyd"):
         from policies import LloydPolicy
 
-        state["levels"]["Lloyd"] = float(final_rewards(LloydPolicy(), env_config, val_seeds).mean())
+        state["levels"]["Lloyd"] = final_reward(LloydPolicy(), env_config, val_seeds)
     writer = tensorboard_writer(tensorboard)
 
+    deployed = GNNPolicy(model, action_gain=1.0)  # follows the training weights (see GNNPolicy)
+
     def validate() -> float:
-        policy = GNNPolicy(copy.deepcopy(model).eval(), action_gain=1.0)
-        return float(final_rewards(policy, env_config, val_seeds).mean())
+        return final_reward(deployed, env_config, val_seeds)
 
     if state["best_state"] is None:  # the starting model is a candidate too
         score = validate()
         state["best_validation"], state["best_iteration"] = score, 0
-        state["best_state"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        state["best_state"] = _snapshot(model)
         state["history"].append({"iteration": 0, "env_steps": 0, "seconds": 0.0, "validation_final_reward": score})
         _append_csv(log_csv, state["history"][-1], first=True)
 
@@ -356,12 +358,13 @@ def train_ppo(
                "update_s": round(update_s, 3), "update_samples_per_s": round(config.epochs * steps_per_iter / update_s),
                "validation_final_reward": ""}
         last = fraction_done() >= 1.0
-        if (it + 1) % config.eval_every == 0 or last:
+        evaluated = (it + 1) % config.eval_every == 0 or last
+        if evaluated:
             score = validate()
             row["validation_final_reward"] = score
             if score > state["best_validation"]:
                 state["best_validation"], state["best_iteration"] = score, it + 1
-                state["best_state"] = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                state["best_state"] = _snapshot(model)
         state["history"].append(row)
         _append_csv(log_csv, row, first=False)
         if writer is not None:
@@ -373,7 +376,7 @@ def train_ppo(
         state["elapsed"] = time.perf_counter() - started
         if state_path is not None and ((it + 1) % config.state_every == 0 or last):
             _save_state(Path(state_path), net, critic_net, (actor_opt, critic_opt), initial, state)
-        if curve_png is not None and ((it + 1) % config.eval_every == 0 or last):
+        if curve_png is not None and evaluated:
             learning_curve(state["history"], state["levels"], curve_png,
                            f"PPO, {config.num_envs} episodes/iteration, {state['elapsed'] / 60:.1f} min; validation: "
                            f"{val_count} episodes from seed {val_first}")
@@ -431,8 +434,6 @@ def _update(flat, loss_module, net, critic_net, optimizers, config: RLConfig, cr
             if not torch.isfinite(loss):
                 raise TrainingDiverged(f"PPO iteration {it}: the loss is {float(loss.detach())}")
             critic_opt.zero_grad(set_to_none=True)
-            if not config.actor_full_batch:
-                actor_opt.zero_grad(set_to_none=True)
             if config.actor_full_batch:
                 # the actor's gradient is summed over the epoch (one step per epoch); the critic's is per minibatch
                 critic_part = losses["loss_critic"]
@@ -441,16 +442,16 @@ def _update(flat, loss_module, net, critic_net, optimizers, config: RLConfig, cr
                 if not critic_only:
                     (actor_part * batch.shape[0] / flat.shape[0]).backward()
             else:
+                actor_opt.zero_grad(set_to_none=True)
                 loss.backward()
-            torch.nn.utils.clip_grad_norm_(list(critic_net.parameters()), config.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(critic_net.parameters(), config.max_grad_norm)
             critic_opt.step()
             last_minibatch = begin + config.minibatch >= flat.shape[0]
             if not critic_only and (not config.actor_full_batch or last_minibatch):
-                torch.nn.utils.clip_grad_norm_(list(net.parameters()), config.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(net.parameters(), config.max_grad_norm)
                 actor_opt.step()
                 actor_opt.zero_grad(set_to_none=True)
-            bad = [n for n, p in list(net.named_parameters()) + list(critic_net.named_parameters())
-                   if not torch.isfinite(p).all()]
+            bad = nonfinite_parameters(net) + nonfinite_parameters(critic_net)
             if bad:
                 raise TrainingDiverged(f"PPO iteration {it}: non-finite weights in {', '.join(bad)}")
             for key in ("loss_objective", "loss_critic", "loss_entropy"):
@@ -466,11 +467,14 @@ def _save_state(path: Path, net, critic_net, optimizers, initial, state: dict) -
             "critic_optimizer": optimizers[1].state_dict(),
             "initial": initial.state_dict(), "torch_rng": torch.get_rng_state(), "best_state": state["best_state"],
             "meta_json": json.dumps(meta)}
-    buffer = io.BytesIO()
-    torch.save(blob, buffer)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(path) as handle:
-        handle.write(buffer.getvalue())
+        torch.save(blob, handle)
+
+
+def _snapshot(model: CoverageGNN) -> dict[str, torch.Tensor]:
+    """A copy of `model`'s weights (the best ones so far)."""
+    return {k: v.detach().clone() for k, v in model.state_dict().items()}
 
 
 _CSV_FIELDS = ["iteration", "env_steps", "seconds", "train_final_reward", "validation_final_reward", "loss_objective",

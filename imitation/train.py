@@ -167,7 +167,7 @@ def train_bc(
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-            nonfinite = _nonfinite_parameters(model)
+            nonfinite = nonfinite_parameters(model)
             if nonfinite:
                 raise TrainingDiverged(f"training diverged at epoch {epoch}, step {step}: the step made weights "
                                        f"NaN or inf: {', '.join(nonfinite)}")
@@ -208,7 +208,7 @@ def _split(episodes: np.ndarray, config: TrainConfig) -> tuple[torch.Tensor, tor
     return torch.from_numpy(np.flatnonzero(~val_mask)), torch.from_numpy(np.flatnonzero(val_mask))
 
 
-def _nonfinite_parameters(model: CoverageGNN) -> list[str]:
+def nonfinite_parameters(model: CoverageGNN) -> list[str]:
     """``"name (count values)"`` for every parameter of `model` holding NaN or inf."""
     return [f"{name} ({int((~torch.isfinite(p)).sum())} values)"
             for name, p in model.named_parameters() if not bool(torch.isfinite(p).all())]

@@ -49,6 +49,11 @@ def cvt_actions(offsets: np.ndarray, max_speed: float) -> np.ndarray:
     return (offsets * scale).astype(np.float32)
 
 
+def _sim_of(env: Any) -> CoverageSim:
+    """The `CoverageSim` under a (possibly wrapped) `CoverageEnv`."""
+    return env.unwrapped.sim if hasattr(env, "unwrapped") else env.sim
+
+
 class _CVT:
     """Shared plumbing: the goal comes from `_goals(sim)` (B, N, 2)."""
 
@@ -64,14 +69,13 @@ class _CVT:
                              "(e.g. CoverageConfig.coveragecontrol())")
 
     def reset(self, env: Any) -> None:
-        sim = env.unwrapped.sim if hasattr(env, "unwrapped") else env.sim
+        sim = _sim_of(env)
         self._check(sim)
         self.max_speed = sim.config.max_speed
         self._env = env
 
     def act(self, observations: dict[str, Any], infos: dict[str, dict]) -> dict[str, np.ndarray]:
-        sim = self._env.unwrapped.sim if hasattr(self._env, "unwrapped") else self._env.sim
-        actions = self.act_batch(sim)[0]
+        actions = self.act_batch(_sim_of(self._env))[0]
         return {agent: actions[int(agent.rsplit("_", 1)[1])] for agent in observations}
 
     def reset_batch(self, sim: CoverageSim) -> None:
@@ -97,9 +101,6 @@ class DecentralizedCVT(_CVT):
 
     def act_batch(self, sim: CoverageSim) -> np.ndarray:
         return cvt_actions(-sim.features()[..., :2].astype(np.float64), self.max_speed)
-
-    def _goals(self, sim: CoverageSim) -> np.ndarray:
-        return sim.map_moments[1]
 
 
 class CentralizedCVT(_CVT):
