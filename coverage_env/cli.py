@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import math
 import os
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from contextlib import contextmanager
@@ -163,8 +164,8 @@ def add_dataclass_arguments(parser: Any, cls: type, names: Sequence[str] | None 
     that a default and its documentation are written once, in the dataclass. Its help is the
     field's docstring and the default `defaults` gives or else the dataclass's; the option's value
     is parsed by the field's annotated type (int, float with ``inf``, str, bool as
-    ``--name/--no-name``, tuple of floats) and checked by the dataclass's own validation (a value
-    it refuses is argparse's one-line error), and left None when not given, so that
+    ``--name/--no-name``, tuple of floats) and checked by the dataclass's own validation of that
+    field (a value it refuses is argparse's one-line error), and left None when not given, so that
     `dataclass_from_arguments` builds the dataclass with its own defaults."""
     group = parser.add_argument_group(title or f"{cls.__name__} fields")
     docs = field_docstrings(cls)
@@ -243,10 +244,20 @@ def _checked_by(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[
         try:
             cls(**{name: value})
         except ValueError as error:
-            raise argparse.ArgumentTypeError(str(error)) from None
+            # Only the field's own rule is checked here: a rule that names another field ties the
+            # two, and is checked when `dataclass_from_arguments` builds the whole dataclass.
+            field, _, reason = str(error).partition(": ")
+            others = [other for other in _field_names(cls) if other != name]
+            if field.startswith(f"{cls.__name__}.{name}=") and not any(re.search(rf"\b{other}\b", reason)
+                                                                     for other in others):
+                raise argparse.ArgumentTypeError(str(error)) from None
         return value
 
     return check
+
+
+def _field_names(cls: type) -> list[str]:
+    return [field.name for field in dataclasses.fields(cls)]
 
 
 def _any_int(text: str) -> int:

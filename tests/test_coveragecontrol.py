@@ -363,13 +363,15 @@ def test_cvt_goals_are_the_documented_centroids():
     _, goal = sim.true_map_moments()
     heavy = sim.moments.mass_full > 1e-9
     np.testing.assert_allclose(goal[heavy], sim.moments.centroid_full[heavy], rtol=1e-9)
-    # Centralized = decentralized when every robot knows every other and the union is each map
-    everything = sim.union_map_moments()[1]
-    _, own = sim.map_moments
-    union_mask = sim.explored_mask(0)
+    # Centralized = decentralized when every robot knows every other and the union is each map: a
+    # sensor as large as the world makes every robot's explored map the whole world at once
+    seeing = CoverageSim(small_cc(comm_radius=INF, local_map_size=None, sensor_size=256.0))
+    seeing.reset(seeds=[9])
+    everything = seeing.union_map_moments()[1]
+    _, own = seeing.map_moments
     for i in range(6):
-        if np.array_equal(sim.explored_mask(0, i), union_mask):
-            np.testing.assert_allclose(own[0, i], everything[0, i], rtol=1e-9)
+        assert np.array_equal(seeing.explored_mask(0, i), seeing.explored_mask(0))
+        np.testing.assert_allclose(own[0, i], everything[0, i], rtol=1e-9)
     with pytest.raises(ValueError, match="memory"):
         DecentralizedCVT().reset_batch(CoverageSim(CoverageConfig()))
 

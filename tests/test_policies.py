@@ -106,7 +106,7 @@ def test_rollout_records_the_same_episodes_whatever_the_batch_size():
         np.testing.assert_array_equal(whole[name], split[name], err_msg=name)
     assert whole["positions"].shape == (3, 9, 10, 2) and whole["actions"].shape == (3, 8, 10, 2)
     assert whole["features"].dtype == np.float32 and whole["adjacency"].dtype == np.bool_
-    np.testing.assert_array_equal(whole["reward"], evaluate(ExpertPolicy(n_runs=2), config, [3, 4, 5]).rewards)
+    np.testing.assert_array_equal(whole["reward"], evaluate_env(ExpertPolicy(n_runs=2), config, [3, 4, 5]).rewards)
 
 
 class StandStill:

@@ -236,3 +236,14 @@ def _refused_by_argparse(main, argv, message, tmp_path, capsys, never_made: str)
     assert failure.value.code == 2
     assert message.format(tmp=tmp_path) in capsys.readouterr().err
     assert not (tmp_path / never_made).exists()
+
+
+def test_options_tied_to_other_options_are_checked_together():
+    from imitation.__main__ import _env_config, _parser
+
+    args = _parser().parse_args(["generate", "--out", "d", "--episodes", "1", "--sensor", "square",
+                                 "--sensor-size", "8", "--width", "32", "--length", "32", "--resolution", "1"])
+    config = _env_config(args)
+    assert (config.sensor, config.sensor_size) == ("square", 8.0)
+    with pytest.raises(ValueError, match='sensor_size=8.0: must be None with sensor="disk"'):
+        _env_config(_parser().parse_args(["generate", "--out", "d", "--episodes", "1", "--sensor-size", "8"]))
