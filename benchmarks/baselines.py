@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 from pathlib import Path
 from typing import Mapping
 
@@ -14,6 +13,7 @@ from benchmarks.evaluate import Evaluation, evaluate
 from benchmarks.figures import reward_vs_time
 from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
+from coverage_env.files import write_json_atomic
 from coverage_env.seeds import TEST
 from policies import ExpertPolicy, LloydPolicy
 
@@ -40,8 +40,8 @@ def write_results(results: Mapping[str, Evaluation], out: Path, title: str) -> N
     out.mkdir(parents=True, exist_ok=True)
     summary = {name: result.summary() for name, result in results.items()}
     print(format_table(summary))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "episodes.json").write_text(json.dumps({name: r.to_json() for name, r in results.items()}))
+    write_json_atomic(out / "summary.json", summary)
+    write_json_atomic(out / "episodes.json", {name: r.to_json() for name, r in results.items()}, indent=None)
     with open(out / "final.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["controller", "seed", "final_reward", "final_peaks_covered"])

@@ -7,11 +7,16 @@ from this sweep so that ours covers 40-50 % over 100 seeds.
 from __future__ import annotations
 
 import argparse
-import json
 
 from benchmarks.evaluate import evaluate
-from coverage_env.cli import nonnegative_float, nonnegative_int, output_file, positive_int
+from coverage_env.cli import (
+    nonnegative_float,
+    nonnegative_int,
+    output_file,
+    positive_int,
+)
 from coverage_env.config import CoverageConfig
+from coverage_env.files import write_json_atomic
 from policies import LloydPolicy
 
 
@@ -36,5 +41,5 @@ def run(args: argparse.Namespace) -> list[dict]:
         )
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(rows, indent=2))
+        write_json_atomic(args.out, rows)
     return rows

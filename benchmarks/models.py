@@ -169,7 +169,7 @@ class ModelCache:
         note = ""
         if spec.shipped is not None:
             if self.use_shipped:
-                shipped, note = self._shipped(spec)
+                shipped, note = self.shipped(spec)
                 if shipped is not None:
                     return shipped
             else:
@@ -188,7 +188,7 @@ class ModelCache:
         policy = self._train(spec, path)
         return ResolvedModel(spec, policy, "trained", path, f"{spec.tag}-{spec.key}", note)
 
-    def _shipped(self, spec: ModelSpec) -> tuple[ResolvedModel | None, str]:
+    def shipped(self, spec: ModelSpec) -> tuple[ResolvedModel | None, str]:
         """`GNNPolicy.pretrained(spec.shipped)` if it exists and was trained in `spec.env` with K hops."""
         name = spec.shipped
         try:

@@ -59,27 +59,11 @@ def nonnegative_float(text: str) -> float:
     return value
 
 
-def radius(text: str) -> float:
-    """A number >= 0, or ``inf``."""
-    value = math.inf if text.strip().lower() == "inf" else _number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value:g} must be >= 0")
-    return value
-
-
 def fraction(text: str) -> float:
     """A number in [0, 1]."""
     value = _number(text)
     if not 0 <= value <= 1:
         raise argparse.ArgumentTypeError(f"{value:g} must be in [0, 1]")
-    return value
-
-
-def fraction_below_one(text: str) -> float:
-    """A number in [0, 1)."""
-    value = _number(text)
-    if not 0 <= value < 1:
-        raise argparse.ArgumentTypeError(f"{value:g} must be in [0, 1)")
     return value
 
 

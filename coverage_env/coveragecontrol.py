@@ -72,11 +72,6 @@ FIELDS: dict[str, Any] = {
     "max_cycles": 600,
 }
 
-#: LPAC's perception input (``python/coverage_control/nn``, ``params/learning_params.toml``):
-#: the local map window is ``pLocalMapSize = 256`` pixels pooled to ``CNNMapSize = 32``.
-CNN_MAP_SIZE = 32
-
-
 def coveragecontrol_fields() -> dict[str, Any]:
     """A fresh copy of `FIELDS`."""
     return dict(FIELDS)

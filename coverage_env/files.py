@@ -62,12 +62,9 @@ def writer_lock(folder: Path | str) -> Iterator[Path]:
         yield folder
 
 
-def temporary_path(path: Path, keep_suffix: bool = False) -> Path:
-    """The temporary name `atomic_write` uses for `path`; with `keep_suffix` it ends in the same
-    suffix (``model.tmp-12.pt``), for writers that pick their format from it."""
+def temporary_path(path: Path) -> Path:
+    """The temporary name `atomic_write` uses for `path`."""
     path = Path(path)
-    if keep_suffix:
-        return path.with_name(f"{path.stem}.tmp-{os.getpid()}{path.suffix}")
     return path.with_name(f"{path.name}.tmp-{os.getpid()}")
 
 

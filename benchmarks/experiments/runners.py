@@ -5,6 +5,7 @@ names them in the order ``all`` runs them."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -18,7 +19,7 @@ from benchmarks.baselines import write_results
 from benchmarks.experiments.context import Context
 from benchmarks.models import ResolvedModel
 from coverage_env.domain import Domain, l_shaped_room
-from coverage_env.files import sha256_file, write_json_atomic
+from coverage_env.files import write_json_atomic
 from policies import LloydPolicy
 from policies.rollout import rollout
 
@@ -38,22 +39,13 @@ PAPER = {
 FINE_TUNED = ("GNN (K=2, RL)", "paper-k2-rl")
 
 
-def _fine_tuned(ctx: Context) -> tuple[Any, str] | None:
-    """(policy, identity) of the shipped `FINE_TUNED` model, if this run uses shipped models and
-    the model was trained for the run's config; None otherwise (its row is left out)."""
-    from policies.gnn import GNNPolicy, checkpoint
-
+def _fine_tuned(ctx: Context) -> ResolvedModel | None:
+    """The shipped `FINE_TUNED` model, if this run uses shipped models and it was trained for the
+    run's config; None otherwise (its row is left out)."""
     if not ctx.models.use_shipped:
         return None
-    directory = Path(checkpoint.CHECKPOINT_DIR if ctx.models.shipped_dir is None else ctx.models.shipped_dir)
-    path = directory / f"{FINE_TUNED[1]}.pt"
-    if not path.is_file():
-        return None
-    try:
-        policy = GNNPolicy.from_checkpoint(path, expected_config=ctx.base)
-    except ValueError:
-        return None
-    return policy, f"shipped:{FINE_TUNED[1]}:{sha256_file(path)[:12]}"
+    spec = dataclasses.replace(ctx.spec(ctx.base, 2), shipped=FINE_TUNED[1])
+    return ctx.models.shipped(spec)[0]
 
 
 def exp1(ctx: Context) -> dict:
@@ -67,7 +59,8 @@ def exp1(ctx: Context) -> dict:
     }
     fine_tuned = _fine_tuned(ctx)
     if fine_tuned is not None:
-        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], fine_tuned[0], fine_tuned[1], ctx.base)
+        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], fine_tuned.policy_copy(), fine_tuned.identity,
+                                              ctx.base)
     results["Expert"] = ctx.evaluate(folder, "Expert", expert, expert_id, ctx.base)
     title = f"Experiment 1: N={ctx.base.n_robots}, r={ctx.base.sensing_radius:g}, {ctx.trials} trials"
     write_results(results, folder, title)
@@ -103,11 +96,11 @@ def exp2(ctx: Context) -> dict:
                                     models[2].identity + ":no-communication", ctx.base)
     fine_tuned = _fine_tuned(ctx)
     if fine_tuned is not None:
-        policy, identity = fine_tuned
-        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], policy, identity, ctx.base)
+        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], fine_tuned.policy_copy(), fine_tuned.identity,
+                                              ctx.base)
         silent = f"{FINE_TUNED[0][:-1]}, no communication)"
-        ablated_policy = type(policy)(policy.model, communication=False, action_gain=policy.action_gain)
-        results[silent] = ctx.evaluate(folder, silent, ablated_policy, identity + ":no-communication", ctx.base)
+        results[silent] = ctx.evaluate(folder, silent, fine_tuned.policy_copy(communication=False),
+                                       fine_tuned.identity + ":no-communication", ctx.base)
     title = f"Experiment 2: communication, N={ctx.base.n_robots}, r={ctx.base.sensing_radius:g}, {ctx.trials} trials"
     write_results(results, folder, title)
     figures.communication(results, folder / "communication.png", title)
