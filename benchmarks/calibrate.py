@@ -9,12 +9,7 @@ from __future__ import annotations
 import argparse
 
 from benchmarks.evaluate import evaluate
-from coverage_env.cli import (
-    nonnegative_float,
-    nonnegative_int,
-    output_file,
-    positive_int,
-)
+from coverage_env.cli import nonnegative_float, nonnegative_int, output_file, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.files import write_json_atomic
 from policies import LloydPolicy
