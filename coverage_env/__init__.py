@@ -49,7 +49,11 @@ def _register() -> None:
                                   ("aec", "coverage_env.coverage_v0:env")):
             registry = pettingzoo.parallel_registry if kind == "parallel" else pettingzoo.aec_registry
             if env_id not in registry:
-                pettingzoo.register(kind, env_id, entry_point=entry_point, kwargs=kwargs)
+                # max_cycles goes to the spec's own field: pettingzoo.make(..., max_cycles=k) only
+                # fills in a max_cycles that the spec's kwargs lack.
+                fields = dict(kwargs or {})
+                max_cycles = fields.pop("max_cycles", None)
+                pettingzoo.register(kind, env_id, entry_point=entry_point, kwargs=fields, max_cycles=max_cycles)
 
 
 _register()

@@ -11,8 +11,17 @@ Examples::
         --episodes-per-round 500 --out models/k2-dagger.pt
     python -m imitation gain --checkpoint models/k2-dagger.pt --gains 1 2 3 5 7 10 --write
 
+    # CoverageControl's task (coverage_env/CoverageControl-v0), labelled by ClairvoyantCVT as LPAC
+    # is, one state in 10, with the map observations; a GNN with map perception on it:
+    python -m imitation generate --task coveragecontrol --obs-mode maps --expert ClairvoyantCVT \
+        --sample-every 10 --episodes 200 --shard-size 10 --out data/coveragecontrol
+    python -m imitation train --data data/coveragecontrol --architecture coveragecontrol \
+        --batch-size 32 --out models/cc.pt
+
 Config fields of the environment (`--n-robots`, `--sensing-radius`, ...) default to the paper
-config; `generate` stores them in the dataset's manifest, and `train`/`dagger` read them back.
+config (`--task paper`) or to CoverageControl's (`--task coveragecontrol`,
+`CoverageConfig.coveragecontrol()`); `generate` stores them in the dataset's manifest, and
+`train`/`dagger` read them back, with the expert and the sampling of the data.
 
 Every run that writes holds the writer lock (`imitation.dataset.writer_lock`) of its output folder
 (`generate`: the dataset folder; `train`, `dagger`, `gain --write`: the checkpoint's folder, and
@@ -41,22 +50,39 @@ from coverage_env.cli import (
     positive_int,
 )
 from coverage_env.config import CoverageConfig
+from coverage_env.coveragecontrol import coveragecontrol_fields
 from coverage_env.files import FolderInUse, writer_lock
 from coverage_env.seeds import DAGGER, RL_TRAINING, TRAINING, VALIDATION
 from imitation.dagger import dagger
-from imitation.dataset import generate, load, read_manifests, with_area_offsets
+from imitation.dataset import EXPERTS, generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
 from imitation.train import TrainConfig, TrainingDiverged, checkpoint_metadata, train_bc
 from policies.expert import N_RUNS
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
+from policies.gnn.config import COVERAGECONTROL as GNN_COVERAGECONTROL
+
+
+#: The env configs `--task` starts from: CoverageConfig field values over its defaults.
+TASKS = {"paper": dict, "coveragecontrol": coveragecontrol_fields}
+#: The architectures `--architecture` starts from: GNNConfig field values over its defaults.
+ARCHITECTURES = {"paper": dict, "coveragecontrol": lambda: dict(GNN_COVERAGECONTROL)}
 
 
 def _env_arguments(parser: argparse.ArgumentParser) -> None:
-    add_dataclass_arguments(parser, CoverageConfig, title="environment (CoverageConfig fields; default: the paper config)")
+    parser.add_argument("--task", choices=sorted(TASKS), default="paper",
+                        help="the config the fields below change: the paper's (default) or CoverageControl's "
+                             "(CoverageConfig.coveragecontrol())")
+    add_dataclass_arguments(parser, CoverageConfig, title="environment (CoverageConfig fields; default: the --task config)")
 
 
 def _env_config(args: argparse.Namespace) -> CoverageConfig:
-    return dataclass_from_arguments(CoverageConfig, args)
+    return dataclass_from_arguments(CoverageConfig, args, defaults=TASKS[args.task]())
+
+
+def _manifest_expert(manifests: list[dict]) -> tuple[dict, int]:
+    """The expert settings and the sampling (`sample_every`) of the first dataset: DAgger
+    relabels with that expert and keeps states as often."""
+    return manifests[0].get("expert", {}), manifests[0].get("sample_every", 1)
 
 
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,13 +116,20 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--workers", type=positive_int, default=None, help="local processes (default: all cores)")
     gen.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                      help="run on Ray: no ADDRESS starts a local instance, else ray.init(address=ADDRESS)")
-    gen.add_argument("--expert-runs", type=positive_int, default=N_RUNS, help="M, random starts of the expert")
+    gen.add_argument("--expert", choices=EXPERTS, default="ExpertPolicy",
+                     help="the labeler: ExpertPolicy (best-of-M + Hungarian, default) or ClairvoyantCVT "
+                          "(CoverageControl's clairvoyant, which LPAC imitates)")
+    gen.add_argument("--expert-runs", type=positive_int, default=N_RUNS, help="M, random starts of ExpertPolicy")
+    gen.add_argument("--sample-every", type=positive_int, default=1, help="keep every k-th state (default 1: all)")
     _env_arguments(gen)
 
     train = commands.add_parser("train", help="behaviour cloning")
     train.add_argument("--data", type=existing_folder, nargs="+", required=True)
     train.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
-    add_dataclass_arguments(train, GNNConfig, title="architecture (GNNConfig fields; default: the paper's)")
+    train.add_argument("--architecture", choices=sorted(ARCHITECTURES), default="paper",
+                       help="the architecture the fields below change: the paper's (default) or the one for "
+                            "CoverageControl's task (GNNConfig.coveragecontrol(): map perception)")
+    add_dataclass_arguments(train, GNNConfig, title="architecture (GNNConfig fields; default: the --architecture one)")
     _train_arguments(train)
 
     dag = commands.add_parser("dagger", help="DAgger rounds starting from a checkpoint")
@@ -143,9 +176,10 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _generate(args: argparse.Namespace, command: str) -> None:
+    expert = {"n_runs": args.expert_runs} if args.expert == "ExpertPolicy" else {"policy": args.expert}
     manifest = generate(args.out, _env_config(args), args.episodes, args.shard_size, args.first_seed,
-                        expert={"n_runs": args.expert_runs}, workers=args.workers,
-                        ray_address=args.ray or None, use_ray=args.ray is not None)
+                        expert=expert, workers=args.workers, ray_address=args.ray or None,
+                        use_ray=args.ray is not None, sample_every=args.sample_every)
     print(f"{manifest['episodes']} episodes in {args.out}")
 
 
@@ -155,7 +189,7 @@ def _train(args: argparse.Namespace, command: str) -> None:
         manifests = read_manifests(args.data)
         env_config = CoverageConfig.from_json(manifests[0]["config"])
         data = load(args.data)
-        architecture = dataclass_from_arguments(GNNConfig, args)
+        architecture = dataclass_from_arguments(GNNConfig, args, defaults=ARCHITECTURES[args.architecture]())
         if architecture.area_offsets:
             data = with_area_offsets(data, env_config)
         result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
@@ -176,9 +210,11 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
         data = load(args.data)
         model, metadata = load_checkpoint(args.init)
         validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
+        expert, sample_every = _manifest_expert(manifests)
         result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
-                                rollouts, _train_config(args), beta=args.beta, validation_seeds=validation,
-                                log_csv=args.log, tensorboard=args.tensorboard, action_gain=args.action_gain)
+                                rollouts, _train_config(args), expert=expert, beta=args.beta,
+                                validation_seeds=validation, log_csv=args.log, tensorboard=args.tensorboard,
+                                action_gain=args.action_gain, sample_every=sample_every)
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init),
                  "initial_training": metadata.get("training"), "action_gain": args.action_gain}
         summary = _data_summary(args.data, manifests, data)

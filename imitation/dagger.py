@@ -12,7 +12,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coverage_env.config import CoverageConfig, is_int
-from imitation.dataset import rollout, save_aggregate, with_area_offsets
+from imitation.dataset import make_expert, rollout, save_aggregate, with_area_offsets
 from imitation.train import (
     TrainConfig,
     TrainingDiverged,
@@ -40,6 +40,7 @@ def dagger(
     tensorboard: Path | None = None,
     action_gain: float = 1.0,
     progress: bool = True,
+    sample_every: int = 1,
 ) -> tuple[TrainResult, list[dict]]:
     """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
     expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything.
@@ -51,12 +52,12 @@ def dagger(
     the last round's; when that is the initial model, its result's ``best_val_loss`` is its
     `validation_loss` on `base_data` and ``best_epoch`` is -1. Round i's training is logged to
     ``<log_csv stem>-round-<i>.csv`` and ``<tensorboard>/round-<i>`` when those are given. The
-    GNN drives and is scored with `action_gain` (see `policies.gnn.GNNPolicy`). `rounds` and
+    GNN drives and is scored with `action_gain` (see `policies.gnn.GNNPolicy`). `expert` is the
+    dataset's expert settings (`imitation.dataset.make_expert`); every `sample_every`-th visited
+    state is kept (as `imitation.dataset.generate` does). `rounds` and
     `episodes_per_round` must be integers >= 1; a round whose training diverges raises
     `TrainingDiverged` naming the round.
     """
-    from policies import ExpertPolicy
-
     for name, value in (("rounds", rounds), ("episodes_per_round", episodes_per_round)):
         if not (is_int(value) and value >= 1):
             raise ValueError(f"dagger: {name}={value!r}: must be an integer >= 1")
@@ -75,12 +76,12 @@ def dagger(
         record.append({"round": -1, "episodes": len(base_data["seeds"]), "validation_final_reward": best_reward})
     for round_index in range(rounds):
         seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
-        labeler = ExpertPolicy(**(expert or {}))
+        labeler = make_expert(expert)
         share = beta ** (round_index + 1) if beta > 0 else 0.0
         driver = MixedDriver(labeler, GNNPolicy(model, action_gain=action_gain), share, seed=round_index)
-        visited = rollout(env_config, seeds, labeler, driver=driver)
+        visited = rollout(env_config, seeds, labeler, driver=driver, sample_every=sample_every)
         save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config,
-                       {"dagger_round": round_index, "expert_share": share, **(expert or {})})
+                       {"dagger_round": round_index, "expert_share": share, **(expert or {})}, sample_every)
         if model.config.area_offsets:
             visited = with_area_offsets(visited, env_config)
         for name, array in visited.items():

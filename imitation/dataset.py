@@ -17,7 +17,18 @@ array            shape               meaning
 ``positions``    (E, T, N, 2) f32    robot positions (edge weights are derived from them)
 ``actions``      (E, T, N, 2) f32    the expert's action in that state (the label)
 ``seeds``        (E,) int64          episode seeds
+``maps``         (E, T, N, C, S, S)  map observations, float16 (configs with
+                 f16                 ``obs_mode="maps"`` only)
 ===============  ==================  ===============================================
+
+A dataset generated with ``sample_every=k`` (manifest field ``sample_every``) holds every k-th
+state, t = 0, k, 2k, .. < T: its second axis has len(range(0, T, k)) entries. Shards with maps are
+written compressed (`numpy.savez_compressed`).
+
+The expert is `policies.ExpertPolicy` (best-of-M + Hungarian, the default) or, with
+``expert={"policy": "ClairvoyantCVT"}``, `policies.ClairvoyantCVT`, the labeler of
+CoverageControl's task (LPAC imitates it); the other keys of `expert` are `ExpertPolicy`'s
+keyword arguments (`make_expert`).
 
 GNNs with ``area_offsets=True`` also take p - g, which is not stored: `with_area_offsets` derives it
 from the positions.
@@ -61,6 +72,10 @@ from policies.rollout import rollout as batched_rollout
 
 MANIFEST = "manifest.json"
 ARRAYS = ("features", "adjacency", "positions", "actions", "seeds")
+#: The array shards hold in addition for configs with ``obs_mode="maps"``.
+MAPS = "maps"
+#: The experts `make_expert` builds, by ``expert["policy"]``.
+EXPERTS = ("ExpertPolicy", "ClairvoyantCVT")
 
 
 class DatasetError(ValueError):
@@ -89,45 +104,60 @@ def shard_specs(n_episodes: int, shard_size: int, first_seed: int) -> list[Shard
     ]
 
 
+def make_expert(expert: dict | None = None) -> Any:
+    """The expert a dataset's ``expert`` settings name (see the module doc); `ValueError` for an
+    unknown ``"policy"``."""
+    from policies import ClairvoyantCVT, ExpertPolicy
+
+    settings = dict(expert or {})
+    name = settings.pop("policy", "ExpertPolicy")
+    if name not in EXPERTS:
+        raise ValueError(f"unknown expert policy {name!r}; known: {list(EXPERTS)}")
+    if name == "ClairvoyantCVT":
+        if settings:
+            raise ValueError(f"ClairvoyantCVT takes no settings, got {sorted(settings)}")
+        return ClairvoyantCVT()
+    return ExpertPolicy(**settings)
+
+
 def rollout(
     config: CoverageConfig,
     seeds: Sequence[int],
     labeler: Any,
     driver: Any | None = None,
+    sample_every: int = 1,
 ) -> dict[str, np.ndarray]:
     """Run one episode per seed in a batched sim and record states and `labeler`'s actions: the
-    arrays of a shard (see the module docstring), from `policies.rollout.rollout`.
+    arrays of a shard (see the module docstring), from `policies.rollout.rollout`, every
+    `sample_every`-th state; with the maps of a config with ``obs_mode="maps"``.
 
     The robots are driven by `driver` (default: the labeler itself, i.e. expert rollouts); with a
     learned `driver` this is DAgger's data collection: the states the learner visits, labelled by
     the expert. Both follow the policy protocol (`reset_batch`, `act_batch`).
     """
+    states = ("features", "adjacency", "positions") + ((MAPS,) if config.obs_mode == "maps" else ())
     arrays = batched_rollout(labeler if driver is None else driver, config, seeds, labeler=labeler,
-                             record=("features", "adjacency", "positions", "actions"))
-    # The states t = 0 .. T - 1, each with its label (the rollout also records the last one, t = T).
-    return {
-        "features": arrays["features"][:, :-1].copy(),
-        "adjacency": arrays["adjacency"][:, :-1].copy(),
-        "positions": arrays["positions"][:, :-1].astype(np.float32),
-        "actions": arrays["actions"],
-        "seeds": arrays["seeds"],
-    }
+                             record=states + ("actions",), every=sample_every)
+    labelled = arrays["actions"].shape[1]  # the states before the last step, each with its label
+    out = {name: arrays[name][:, :labelled].copy() for name in states}
+    out["positions"] = out["positions"].astype(np.float32)
+    return {**out, "actions": arrays["actions"], "seeds": arrays["seeds"]}
 
 
 def write_shard(folder: Path, spec: ShardSpec, arrays: dict[str, np.ndarray]) -> str:
-    """Write a shard atomically; returns its sha256."""
+    """Write a shard atomically (compressed when it holds maps); returns its sha256."""
     path = folder / spec.filename
+    save = np.savez_compressed if MAPS in arrays else np.savez
     with atomic_write(path) as handle:
-        np.savez(handle, **arrays)
+        save(handle, **arrays)
     return sha256_file(path)
 
 
-def _generate_shard(folder: str, config_json: dict, spec: ShardSpec, expert_json: dict) -> tuple[int, str]:
+def _generate_shard(folder: str, config_json: dict, spec: ShardSpec, expert_json: dict,
+                    sample_every: int) -> tuple[int, str]:
     """Worker: roll out the expert for one shard and write it (runs in a subprocess or on Ray)."""
-    from policies import ExpertPolicy
-
     config = CoverageConfig.from_json(config_json)
-    arrays = rollout(config, spec.seeds, ExpertPolicy(**expert_json))
+    arrays = rollout(config, spec.seeds, make_expert(expert_json), sample_every=sample_every)
     return spec.index, write_shard(Path(folder), spec, arrays)
 
 
@@ -142,21 +172,26 @@ def generate(
     ray_address: str | None = None,
     use_ray: bool = False,
     progress: bool = True,
+    sample_every: int = 1,
 ) -> dict:
     """Generate (or finish) an expert dataset in `folder`, holding its `writer_lock`; returns the
     manifest.
 
     Args:
-        expert: keyword arguments of `ExpertPolicy` (default: its defaults).
+        expert: the expert's settings (`make_expert`; default: `ExpertPolicy` with its defaults).
         workers: local processes (default: all cores); 1 runs in this process.
         use_ray / ray_address: run the shards as Ray tasks instead (`ray.init(address=...)`;
             None starts a local Ray instance). The data is identical to the local backend's.
+        sample_every: keep every `sample_every`-th state of each episode (see the module doc).
     """
     folder = Path(folder)
     expert = dict(expert or {})
+    make_expert(expert)  # unknown settings fail here, before any file is written
+    if not (is_int(sample_every) and sample_every >= 1):
+        raise ValueError(f"sample_every={sample_every!r}: must be an integer >= 1")
     specs = shard_specs(n_episodes, shard_size, first_seed)
     with writer_lock(folder):
-        manifest = _open_manifest(folder, config, shard_size, first_seed, expert, n_episodes)
+        manifest = _open_manifest(folder, config, shard_size, first_seed, expert, n_episodes, sample_every)
         done = {int(k) for k, entry in manifest["shards"].items() if entry.get("seeds") == _seed_range(specs, int(k))}
         todo = [spec for spec in specs if spec.index not in done]
         bar = tqdm(total=n_episodes, initial=n_episodes - sum(len(s.seeds) for s in todo), desc="expert episodes",
@@ -172,7 +207,7 @@ def generate(
             write_json_atomic(folder / MANIFEST, manifest)
             bar.update(len(spec.seeds))
 
-        jobs = [(str(folder), config.to_json(), spec, expert) for spec in todo]
+        jobs = [(str(folder), config.to_json(), spec, expert, sample_every) for spec in todo]
         if use_ray or ray_address is not None:
             _run_on_ray(jobs, ray_address, record)
         else:
@@ -230,7 +265,8 @@ def _run_on_ray(jobs: list[tuple], address: str | None, record: Callable[[int, s
 
 
 def _open_manifest(
-    folder: Path, config: CoverageConfig, shard_size: int, first_seed: int, expert: dict, n_episodes: int
+    folder: Path, config: CoverageConfig, shard_size: int, first_seed: int, expert: dict, n_episodes: int,
+    sample_every: int,
 ) -> dict:
     """The manifest of a generation in `folder`: the existing one (same settings required), less the
     shards whose files are missing or damaged, or a new one; written back before returning."""
@@ -239,6 +275,7 @@ def _open_manifest(
         "shard_size": shard_size,
         "first_seed": first_seed,
         "expert": expert,
+        **({"sample_every": sample_every} if sample_every != 1 else {}),
     }
     path = folder / MANIFEST
     if path.exists():
@@ -254,7 +291,7 @@ def _open_manifest(
     else:
         manifest = {**settings, "shards": {}, "episodes": 0, "version": coverage_env.__version__}
     manifest["requested_episodes"] = max(n_episodes, manifest.get("requested_episodes", 0))
-    manifest["arrays"] = list(ARRAYS)
+    manifest["arrays"] = _arrays_of(config)
     write_json_atomic(path, manifest)
     return manifest
 
@@ -350,8 +387,10 @@ def load(folders: Path | str | Iterable[Path | str]) -> dict[str, np.ndarray]:
     Raises `DatasetError` naming the folder, shard and field of the first disagreement.
     """
     folders = _folder_list(folders)
-    parts: dict[str, list[np.ndarray]] = {name: [] for name in ARRAYS}
-    for folder, manifest in zip(folders, read_manifests(folders)):
+    manifests = read_manifests(folders)
+    names = _arrays_of(CoverageConfig.from_json(manifests[0]["config"]))
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
+    for folder, manifest in zip(folders, manifests):
         path = folder / MANIFEST
         held = sum(entry["episodes"] for entry in manifest["shards"].values())
         if held != manifest["episodes"]:
@@ -362,36 +401,46 @@ def load(folders: Path | str | Iterable[Path | str]) -> dict[str, np.ndarray]:
                                "requested_episodes: its generation did not finish; rerun it with the same arguments")
         config = CoverageConfig.from_json(manifest["config"])
         for index in sorted(manifest["shards"], key=int):
-            arrays = _read_shard(folder, manifest["shards"][index], config)
-            for name in ARRAYS:
+            arrays = _read_shard(folder, manifest["shards"][index], config, manifest.get("sample_every", 1))
+            for name in names:
                 parts[name].append(arrays[name])
     if not parts["seeds"]:
         raise DatasetError(f"no finished shards in {list(map(str, folders))}")
     return {name: np.concatenate(arrays) for name, arrays in parts.items()}
 
 
-def _read_shard(folder: Path, entry: dict, config: CoverageConfig) -> dict[str, np.ndarray]:
-    """The arrays of the shard `entry` describes, checked against it and `config`."""
+def _arrays_of(config: CoverageConfig) -> list[str]:
+    """The arrays of a shard of `config`'s dataset."""
+    return list(ARRAYS) + ([MAPS] if config.obs_mode == "maps" else [])
+
+
+def _read_shard(folder: Path, entry: dict, config: CoverageConfig, sample_every: int) -> dict[str, np.ndarray]:
+    """The arrays of the shard `entry` describes, checked against it, `config` and `sample_every`."""
     shard = folder / entry["file"]
     if not shard.exists():
         raise DatasetError(f"{shard} is listed in the manifest but missing")
     if sha256_file(shard) != entry["sha256"]:
         raise DatasetError(f"{shard} is damaged: its sha256 does not match the manifest; "
                            "delete it and rerun generation")
-    e, t, n = entry["episodes"], config.max_cycles, config.n_robots
+    if not (is_int(sample_every) and sample_every >= 1):
+        raise DatasetError(f"{folder / MANIFEST}: field sample_every is {sample_every!r}, expected an integer >= 1")
+    e, t, n = entry["episodes"], len(range(0, config.max_cycles, sample_every)), config.n_robots
     expected = {"features": ((e, t, n, 3), np.float32), "adjacency": ((e, t, n, n), np.bool_),
                 "positions": ((e, t, n, 2), np.float32), "actions": ((e, t, n, 2), np.float32),
                 "seeds": ((e,), np.int64)}
+    if config.obs_mode == "maps":
+        size = config.obs_map_size
+        expected[MAPS] = ((e, t, n, 4, size, size), np.float16)
     with np.load(shard, allow_pickle=False) as data:
-        missing = sorted(set(ARRAYS) - set(data.files))
+        missing = sorted(set(expected) - set(data.files))
         if missing:
             raise DatasetError(f"{shard} lacks the arrays {missing}")
-        arrays = {name: data[name] for name in ARRAYS}
+        arrays = {name: data[name] for name in expected}
     for name, (shape, dtype) in expected.items():
         if arrays[name].shape != shape or arrays[name].dtype != dtype:
             raise DatasetError(f"{shard}: array {name} is {arrays[name].dtype} {arrays[name].shape}, expected "
-                               f"{np.dtype(dtype)} {shape} from the manifest's episodes={e}, config.max_cycles={t}, "
-                               f"config.n_robots={n}")
+                               f"{np.dtype(dtype)} {shape} from the manifest's episodes={e}, config.max_cycles="
+                               f"{config.max_cycles}, sample_every={sample_every}, config.n_robots={n}")
     start, stop = entry["seeds"]
     seeds = arrays["seeds"]
     if len(np.unique(seeds)) != e or seeds.min() < start or seeds.max() >= stop:
@@ -408,9 +457,10 @@ def with_area_offsets(data: dict[str, np.ndarray], config: CoverageConfig) -> di
     return {**data, "area_offsets": offsets}
 
 
-def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: CoverageConfig, note: dict) -> dict:
-    """Write already-collected episodes (e.g. one DAgger round) as a one-shard dataset, holding the
-    folder's `writer_lock`."""
+def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: CoverageConfig, note: dict,
+                   sample_every: int = 1) -> dict:
+    """Write already-collected episodes (e.g. one DAgger round, every `sample_every`-th state) as a
+    one-shard dataset, holding the folder's `writer_lock`."""
     spec = ShardSpec(0, tuple(int(s) for s in arrays["seeds"]))
     seeds = [int(arrays["seeds"].min()), int(arrays["seeds"].max()) + 1]
     with writer_lock(folder) as folder:
@@ -419,8 +469,8 @@ def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: Co
             "config": config.to_json(), "shard_size": len(spec.seeds), "first_seed": int(spec.seeds[0]),
             "expert": note,
             "shards": {"0": {"file": spec.filename, "episodes": len(spec.seeds), "seeds": seeds, "sha256": digest}},
-            "episodes": len(spec.seeds), "requested_episodes": len(spec.seeds), "arrays": list(ARRAYS),
-            "version": coverage_env.__version__,
+            "episodes": len(spec.seeds), "requested_episodes": len(spec.seeds), "arrays": _arrays_of(config),
+            "version": coverage_env.__version__, **({"sample_every": sample_every} if sample_every != 1 else {}),
         }
         write_json_atomic(folder / MANIFEST, manifest)
     return manifest

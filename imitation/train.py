@@ -89,21 +89,47 @@ class TrainResult:
         }
 
 
-def tensors(
-    data: dict[str, np.ndarray], edge_scale: float, area_offsets: bool = False
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
-    """Flatten episodes x steps into samples: features, shift operators, labels, episode ids.
+@dataclass
+class Samples:
+    """Training samples, one graph (an env's state) each: what `tensors` returns."""
 
-    With `area_offsets` the features are [p - c, m, p - g], and `data` must hold
-    ``"area_offsets"`` (`imitation.dataset.with_area_offsets`). NaN or inf values in the arrays
-    used raise `ValueError` naming the array and how many there are.
+    features: torch.Tensor
+    """(G, N, F) float32 node features."""
+    shift: torch.Tensor
+    """(G, N, N) float32 shift operators."""
+    labels: torch.Tensor
+    """(G, N, 2) float32 expert actions."""
+    episodes: np.ndarray
+    """(G,) the episode each sample comes from (validation holds out whole episodes)."""
+    maps: torch.Tensor | None = None
+    """(G, N, C, S, S) float16 map observations, for a model with perception; else None."""
+
+    def batch(self, index: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(features, shift, labels, maps as float32 or None) of the samples `index`."""
+        maps = None if self.maps is None else self.maps[index].float()
+        return self.features[index], self.shift[index], self.labels[index], maps
+
+
+def tensors(data: dict[str, np.ndarray], model_config: GNNConfig) -> Samples:
+    """Flatten episodes x steps into the `Samples` a model of `model_config` trains on.
+
+    With ``area_offsets`` the features are [p - c, m, p - g], and `data` must hold
+    ``"area_offsets"`` (`imitation.dataset.with_area_offsets`); with perception it must hold
+    ``"maps"`` (a dataset of an ``obs_mode="maps"`` config). NaN or inf values in the arrays used
+    raise `ValueError` naming the array and how many there are.
     """
     e, t, n = data["features"].shape[:3]
     features = data["features"]
+    area_offsets, edge_scale = model_config.area_offsets, model_config.edge_scale
     if area_offsets and "area_offsets" not in data:
         raise ValueError("this GNN takes area offsets, but the data has none: add them with "
                          "imitation.dataset.with_area_offsets(data, env_config)")
-    for name in ("features", "positions", "actions", *(("area_offsets",) if area_offsets else ())):
+    if model_config.takes_maps and "maps" not in data:
+        raise ValueError("this GNN takes maps (perception='cnn'), but the data has none: generate it with a "
+                         "config whose obs_mode is 'maps'")
+    used = ("features", "positions", "actions", *(("area_offsets",) if area_offsets else ()),
+            *(("maps",) if model_config.takes_maps else ()))
+    for name in used:
         bad = int(np.count_nonzero(~np.isfinite(data[name])))
         if bad:
             raise ValueError(f"training data: {bad} of the {data[name].size} values of {name!r} are NaN or inf")
@@ -117,8 +143,10 @@ def tensors(
         end = begin + _SHIFT_CHUNK
         shift[begin:end] = shift_operator(adjacency[begin:end], positions[begin:end], edge_scale)
     labels = torch.from_numpy(data["actions"].reshape(e * t, n, 2).astype(np.float32))
-    episodes = np.repeat(np.arange(e), t)
-    return features, shift, labels, episodes
+    maps = None
+    if model_config.takes_maps:
+        maps = torch.from_numpy(np.ascontiguousarray(data["maps"], dtype=np.float16).reshape(e * t, n, *data["maps"].shape[3:]))
+    return Samples(features, shift, labels, np.repeat(np.arange(e), t), maps)
 
 
 def train_bc(
@@ -141,8 +169,8 @@ def train_bc(
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     model = model if model is not None else CoverageGNN(architecture or GNNConfig())
-    features, shift, labels, episodes = tensors(data, model.config.edge_scale, model.config.area_offsets)
-    train_index, val_index = _split(episodes, config)
+    samples = tensors(data, model.config)
+    train_index, val_index = _split(samples.episodes, config)
     optimizer = _adam(model, config)
     steps_per_epoch = math.ceil(len(train_index) / config.batch_size)
     scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps_per_epoch)
@@ -160,7 +188,7 @@ def train_bc(
         total = 0.0
         for step, begin in enumerate(range(0, len(permutation), config.batch_size)):
             batch = permutation[begin : begin + config.batch_size]
-            loss = _mse(model, features[batch], shift[batch], labels[batch])
+            loss = _mse(model, *samples.batch(batch))
             loss_value = float(loss.detach())
             if not math.isfinite(loss_value):
                 raise TrainingDiverged(f"training diverged at epoch {epoch}, step {step}: the training loss is {loss_value}")
@@ -176,7 +204,7 @@ def train_bc(
             total += loss_value * len(batch)
         train_loss = total / max(len(permutation), 1)
         seconds = time.perf_counter() - tick
-        val_loss = evaluate_loss(model, features, shift, labels, val_index) if len(val_index) else train_loss
+        val_loss = evaluate_loss(model, samples, val_index) if len(val_index) else train_loss
         if not math.isfinite(val_loss):
             raise TrainingDiverged(f"training diverged at epoch {epoch}: the validation loss is {val_loss}")
         row = {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss, "seconds": seconds,
@@ -217,9 +245,9 @@ def nonfinite_parameters(model: CoverageGNN) -> list[str]:
 def validation_loss(model: CoverageGNN, data: dict[str, np.ndarray], config: TrainConfig) -> float:
     """Mean squared error of `model` on the episodes of `data` that `train_bc` with `config` holds
     out for validation (all of `data` when it holds out none, as `train_bc` does)."""
-    features, shift, labels, episodes = tensors(data, model.config.edge_scale, model.config.area_offsets)
-    train_index, val_index = _split(episodes, config)
-    return evaluate_loss(model, features, shift, labels, val_index if len(val_index) else train_index)
+    samples = tensors(data, model.config)
+    train_index, val_index = _split(samples.episodes, config)
+    return evaluate_loss(model, samples, val_index if len(val_index) else train_index)
 
 
 def _adam(model: CoverageGNN, config: TrainConfig) -> torch.optim.Adam:
@@ -231,19 +259,21 @@ def _adam(model: CoverageGNN, config: TrainConfig) -> torch.optim.Adam:
         return torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
 
 
-def evaluate_loss(model: CoverageGNN, features, shift, labels, index: torch.Tensor, batch_size: int = 4096) -> float:
-    """Mean squared error of `model` on the samples `index`."""
+def evaluate_loss(model: CoverageGNN, samples: Samples, index: torch.Tensor, batch_size: int = 4096) -> float:
+    """Mean squared error of `model` on the `samples` of `index`."""
     model.eval()
+    if samples.maps is not None:  # bounds the float32 copies of the maps
+        batch_size = max(1, min(batch_size, 65536 // samples.features.shape[1]))
     total = 0.0
     with torch.no_grad():
         for begin in range(0, len(index), batch_size):
             batch = index[begin : begin + batch_size]
-            total += float(_mse(model, features[batch], shift[batch], labels[batch])) * len(batch)
+            total += float(_mse(model, *samples.batch(batch))) * len(batch)
     return total / len(index)
 
 
-def _mse(model: CoverageGNN, features, shift, labels) -> torch.Tensor:
-    return ((model(features, shift) - labels) ** 2).sum(-1).mean()
+def _mse(model: CoverageGNN, features, shift, labels, maps=None) -> torch.Tensor:
+    return ((model(features, shift, maps=maps) - labels) ** 2).sum(-1).mean()
 
 
 def final_rewards(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> np.ndarray:

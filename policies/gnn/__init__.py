@@ -15,7 +15,12 @@ per-robot network (no communication). `communication=False` (constructor, `forwa
 communication=False)` or `GNNPolicy.set_communication(False)`) sets S = 0: the paper's
 communication ablation, which a K > 0 model can be evaluated under.
 
-Beyond the paper, ``GNNConfig(area_offsets=True)`` appends p_i - g_i to the input, x (B, N, 5) =
+Beyond the paper, ``GNNConfig(perception="cnn")`` puts a per-robot CNN (`MapEncoder`) over each
+robot's map observation (LPAC's perception input, ``obs_mode="maps"``) in front of the graph
+filters: its outputs are appended to x, the first layer's input, so the graph filters carry what the
+robots perceive (LPAC's perception-action-communication loop with the paper's filters).
+
+Also beyond the paper, ``GNNConfig(area_offsets=True)`` appends p_i - g_i to the input, x (B, N, 5) =
 [p - c, m, p - g], g_i the centroid by area of V_i ∩ A_i(r) (`coverage_env.sim.area_offsets`):
 g - p points to the robot's free space (away from its neighbours and the walls), which [p - c, m]
 cannot tell wherever the robot senses no density (there c = p and m = 0).
@@ -66,6 +71,7 @@ from policies.gnn.model import (
                                      shift_operator,
                                      shift_operator_from_neighbours,
 )
+from policies.gnn.perception import MapEncoder
 from policies.gnn.policy import GNNPolicy
 
 __all__ = [
@@ -76,6 +82,7 @@ __all__ = [
     "GNNConfig",
     "GNNPolicy",
     "GraphFilter",
+    "MapEncoder",
     "RESERVED_METADATA",
     "available_checkpoints",
     "load_checkpoint",

@@ -23,6 +23,13 @@ ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU}
 N_FEATURES = 3  # the paper's input [p - c (2), m (1)]
 N_ACTIONS = 2
 
+#: Values of `GNNConfig.perception`.
+PERCEPTIONS = ("none", "cnn")
+_PERCEPTION_SIZES = ("map_channels", "map_size", "cnn_layers", "cnn_channels", "cnn_features")
+#: The field values of `GNNConfig.coveragecontrol` (the others are the defaults).
+COVERAGECONTROL = {"perception": "cnn", "k_hops": 3, "layers": 3, "edge_scale": 1 / 128, "offset_scale": 1 / 64,
+                   "mass_scale": 32.0}
+
 
 @dataclass(frozen=True)
 class GNNConfig:
@@ -68,25 +75,59 @@ class GNNConfig:
     A robot that senses nothing then still knows which way its free space lies, which is what it
     needs to explore. False is the paper's input [p - c, m]."""
 
+    perception: str = "none"
+    """Per-robot perception in front of the graph filters: "none" (the paper: the features alone)
+    or "cnn": a `policies.gnn.perception.MapEncoder` over the robot's map observation
+    (``obs_mode="maps"``, which needs ``CoverageConfig.memory``), whose `cnn_features` outputs are
+    appended to the scaled features as the first layer's input. The five fields below apply to
+    "cnn" only."""
+
+    map_channels: int = 4
+    """Channels C of the map observation (`coverage_env.sim.CoverageSim.map_observations`: 4)."""
+
+    map_size: int = 32
+    """Side S of the map observation (``CoverageConfig.obs_map_size``)."""
+
+    cnn_layers: int = 3
+    """Stride-2 convolutions of the encoder (each halves the side)."""
+
+    cnn_channels: int = 16
+    """Channels of the first convolution; the later ones have twice as many."""
+
+    cnn_features: int = 32
+    """Outputs of the encoder per robot, appended to the features."""
+
     @property
     def n_features(self) -> int:
-        """Node input size: 3 ([p - c, m]), or 5 with `area_offsets`."""
+        """Feature size of a node (before perception): 3 ([p - c, m]), or 5 with `area_offsets`."""
         return N_FEATURES + 2 * self.area_offsets
 
+    @property
+    def takes_maps(self) -> bool:
+        """Whether the model reads map observations (``perception="cnn"``)."""
+        return self.perception == "cnn"
+
+    @property
+    def filter_inputs(self) -> int:
+        """Input size of the first graph filter: the features plus the encoder's outputs."""
+        return self.n_features + self.cnn_features * self.takes_maps
+
     def __post_init__(self) -> None:
-        for name in ("k_hops", "layers", "width", "mlp_hidden"):
+        for name in ("k_hops", "layers", "width", "mlp_hidden", *_PERCEPTION_SIZES):
             value = getattr(self, name)
             if not is_int(value):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be an integer")
             object.__setattr__(self, name, int(value))
         if self.k_hops < 0:
             raise ValueError(f"GNNConfig.k_hops={self.k_hops}: must be >= 0 (the paper uses 0, 1 or 2)")
-        for name in ("layers", "width", "mlp_hidden"):
+        for name in ("layers", "width", "mlp_hidden", *_PERCEPTION_SIZES):
             if getattr(self, name) < 1:
                 raise ValueError(f"GNNConfig.{name}={getattr(self, name)}: must be >= 1")
         if not isinstance(self.area_offsets, (bool, np.bool_)):
             raise ValueError(f"GNNConfig.area_offsets={self.area_offsets!r}: must be True or False")
         object.__setattr__(self, "area_offsets", bool(self.area_offsets))
+        if self.perception not in PERCEPTIONS:
+            raise ValueError(f"GNNConfig.perception={self.perception!r}: must be one of {PERCEPTIONS}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
         for name in ("edge_scale", "offset_scale", "mass_scale"):
@@ -97,9 +138,23 @@ class GNNConfig:
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be finite and > 0")
             object.__setattr__(self, name, float(value))
 
+    @classmethod
+    def coveragecontrol(cls, **changes: Any) -> "GNNConfig":
+        """The architecture for CoverageControl's task (`coverage_env.CoverageConfig.coveragecontrol`),
+        that of the shipped ``coveragecontrol-lpac`` model: map perception (``"cnn"``), K = 3 hops
+        (LPAC's), 3 layers, C = 1/128 (S_ij <= 1 within the communication range 128), offsets
+        scaled by 1/64 (a quarter of the 256 local window) and masses by 32 (the team size: an even
+        share of ∫φ = 1 is 1/32); `changes` override fields."""
+        return cls(**{**COVERAGECONTROL, **changes})
+
     def to_dict(self) -> dict[str, Any]:
-        """The fields as a plain JSON-friendly dict."""
-        return dataclasses.asdict(self)
+        """The fields as a plain JSON-friendly dict; without perception, the perception fields are
+        left out (they do not apply), so such a config's dict is the paper architecture's alone."""
+        data = dataclasses.asdict(self)
+        if not self.takes_maps:
+            for name in ("perception", *_PERCEPTION_SIZES):
+                del data[name]
+        return data
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "GNNConfig":
@@ -111,5 +166,6 @@ class GNNConfig:
         return cls(**data)
 
     def replace(self, **changes: Any) -> "GNNConfig":
-        """A copy with some fields changed (validated)."""
-        return type(self).from_dict({**self.to_dict(), **changes})
+        """A copy with some fields changed (validated). Every other field is kept, the perception
+        sizes of a config without perception included (`to_dict` leaves those out)."""
+        return type(self).from_dict({**dataclasses.asdict(self), **changes})

@@ -10,6 +10,7 @@ import numpy as np
 
 from coverage_env.extras import require
 from policies.gnn.config import ACTIVATIONS, N_ACTIONS, GNNConfig
+from policies.gnn.perception import MapEncoder
 
 torch = require("torch")
 nn = torch.nn
@@ -130,10 +131,13 @@ class CoverageGNN(nn.Module):
 
     `forward(x, shift)`: x (B, N, F) raw features [p - c, m], F = ``config.n_features`` (and p - g
     with ``config.area_offsets``; the scaling of `config` is applied inside), shift (B, N, N) from
-    `shift_operator` with C = ``config.edge_scale``; unbatched (N, F) and (N, N) inputs give (N, 2). Returns the actions (B, N, 2), unclipped (the env clips them to
-    ``max_speed``). ``per_graph=True`` takes every product graph by graph (see `_affine`), so that
-    a graph's outputs do not depend on B; in float64 they are then also independent of torch's
-    thread count (what `GNNPolicy` uses); the default fused products are faster for training.
+    `shift_operator` with C = ``config.edge_scale``; unbatched (N, F) and (N, N) inputs give (N, 2).
+    A model with ``config.perception="cnn"`` also takes ``maps`` (B, N, C, S, S), the robots' map
+    observations, through its `MapEncoder` (``encoder``; None without perception). Returns the
+    actions (B, N, 2), unclipped (the env clips them to ``max_speed``). ``per_graph=True`` takes
+    every product graph by graph (see `_affine`), so that a graph's outputs do not depend on B; in
+    float64 they are then also independent of torch's thread count (what `GNNPolicy` uses); the
+    default fused products are faster for training.
     """
 
     def __init__(self, config: GNNConfig | None = None, communication: bool = True) -> None:
@@ -143,7 +147,8 @@ class CoverageGNN(nn.Module):
             raise ValueError(f"config must be a GNNConfig, got {type(self.config).__name__}")
         self.communication = bool(communication)
         cfg = self.config
-        sizes = [cfg.n_features] + [cfg.width] * cfg.layers
+        self.encoder = MapEncoder(cfg) if cfg.takes_maps else None
+        sizes = [cfg.filter_inputs] + [cfg.width] * cfg.layers
         self.filters = nn.ModuleList(GraphFilter(a, b, cfg.k_hops) for a, b in zip(sizes[:-1], sizes[1:]))
         self.sigma = ACTIVATIONS[cfg.activation]()
         self.decoder = nn.Sequential(
@@ -153,11 +158,16 @@ class CoverageGNN(nn.Module):
         self.register_buffer("feature_scale", scale, persistent=False)
 
     def forward(
-        self, x: torch.Tensor, shift: torch.Tensor, communication: bool | None = None, per_graph: bool = False
+        self, x: torch.Tensor, shift: torch.Tensor, communication: bool | None = None, per_graph: bool = False,
+        maps: torch.Tensor | None = None,
     ) -> torch.Tensor:
         unbatched = x.dim() == 2
+        if (maps is not None) != self.config.takes_maps:
+            raise ValueError("this GNN takes maps (perception='cnn'): pass maps=" if maps is None
+                             else "this GNN has no perception: it takes no maps")
         if unbatched:
             x, shift = x.unsqueeze(0), shift.unsqueeze(0)
+            maps = None if maps is None else maps.unsqueeze(0)
         n_features = self.config.n_features
         if x.dim() != 3 or x.shape[-1] != n_features:
             raise ValueError(f"x must be (B, N, {n_features}), got {tuple(x.shape)}")
@@ -166,6 +176,13 @@ class CoverageGNN(nn.Module):
         communicate = self.communication if communication is None else bool(communication)
         shift = shift.to(x.dtype) if communicate else None
         z = x * self.feature_scale.to(x.dtype)
+        if self.encoder is not None:
+            if maps.shape[:2] != x.shape[:2]:
+                raise ValueError(f"maps must be (B, N, ...) = {tuple(x.shape[:2])}, got {tuple(maps.shape)}")
+            maps = maps.to(x.dtype)
+            encoded = (torch.cat([self.encoder(maps[b : b + 1]) for b in range(len(maps))]) if per_graph
+                       else self.encoder(maps))
+            z = torch.cat([z, encoded], dim=-1)
         for graph_filter in self.filters:
             z = self.sigma(graph_filter(z, shift, per_graph))
         if per_graph:

@@ -40,6 +40,9 @@ class GNNPolicy:
     * A model with ``config.area_offsets`` also reads each robot's p - g: from
       ``env.area_offsets()`` in `act` (the env given to `reset`), from ``sim.area_offsets()`` in
       `act_batch(sim)`.
+    * A model with perception (``config.perception="cnn"``) also reads each robot's map
+      observation: ``observations[agent]["maps"]`` in `act` (an env with ``obs_mode="maps"``),
+      ``sim.map_observations()`` in `act_batch(sim)`.
 
     Actions are the network outputs times `action_gain` (default 1), scaled down to norm
     ``max_speed`` (as `LloydPolicy` does; the env would do the same), once `reset`/`reset_batch` has
@@ -147,35 +150,58 @@ class GNNPolicy:
             neighbours[i] = [index[names[k]] for k in keep]
             displacements[i] = disp[keep]
         shift = shift_operator_from_neighbours(neighbours, displacements, self.model.config.edge_scale, torch.float64)
-        actions = self._run(features[None], shift[None])[0]
+        maps = None
+        if self.model.config.takes_maps:
+            if not all(isinstance(observations[a], Mapping) and "maps" in observations[a] for a in agents):
+                raise ValueError("this GNN takes map observations: make the env with obs_mode='maps'")
+            first = np.asarray(observations[agents[0]]["maps"])
+            maps = np.zeros((n,) + first.shape, dtype=np.float32)
+            for agent in agents:
+                maps[index[agent]] = observations[agent]["maps"]
+            maps = maps[None]
+        actions = self._run(features[None], shift[None], maps)[0]
         return {agent: actions[index[agent]].copy() for agent in agents}
 
-    def act_batch(self, features: Any, adjacency: Any = None, positions: Any = None) -> np.ndarray:
+    def act_batch(self, features: Any, adjacency: Any = None, positions: Any = None, maps: Any = None) -> np.ndarray:
         """Batched actions: features (B, N, F), F = ``model.config.n_features``, adjacency (B, N, N),
-        positions (B, N, 2) -> (B, N, 2) float32 (unbatched (N, ...) inputs give (N, 2)); or
-        `act_batch(sim)` for a `CoverageSim`."""
+        positions (B, N, 2) and, for a model with perception, maps (B, N, C, S, S) -> (B, N, 2)
+        float32 (unbatched (N, ...) inputs give (N, 2)); or `act_batch(sim)` for a `CoverageSim`
+        (the maps are then ``sim.map_observations()``)."""
         if adjacency is None and positions is None and hasattr(features, "moments"):
             sim = features
             features, adjacency, positions = sim.features(), sim.moments.adjacency, sim.positions
             if self.model.config.area_offsets:
                 features = np.concatenate([features, sim.area_offsets()], axis=-1)
+            if self.model.config.takes_maps:
+                if not sim.config.memory:
+                    raise ValueError("this GNN takes map observations: the sim's config needs memory=True "
+                                     "(as obs_mode='maps' does)")
+                maps = sim.map_observations()
         if adjacency is None or positions is None:
             raise ValueError("act_batch needs (features, adjacency, positions), or a CoverageSim alone")
+        if (maps is None) == self.model.config.takes_maps:
+            raise ValueError("this GNN takes map observations: pass maps=" if maps is None
+                             else "this GNN has no perception: it takes no maps")
         features = torch.as_tensor(features)
         unbatched = features.dim() == 2
         shift = shift_operator(adjacency, positions, self.model.config.edge_scale, torch.float64)
         if unbatched:
             features, shift = features[None], shift[None]
-        actions = self._run(features, shift)
+            maps = None if maps is None else np.asarray(maps)[None]
+        actions = self._run(features, shift, maps)
         return actions[0] if unbatched else actions
 
-    def _run(self, features: Any, shift: torch.Tensor) -> np.ndarray:
-        """Speed-limited actions (B, N, 2) for features (B, N, F) and float64 S (B, N, N)."""
+    def _run(self, features: Any, shift: torch.Tensor, maps: Any = None) -> np.ndarray:
+        """Speed-limited actions (B, N, 2) for features (B, N, F), float64 S (B, N, N) and, for a
+        model with perception, maps (B, N, C, S, S)."""
         model = self._float64_model()
         device = next(model.parameters()).device
         x = torch.as_tensor(features).to(device, torch.float64)
+        if maps is not None:
+            maps = torch.as_tensor(np.asarray(maps)).to(device, torch.float64)
         with torch.no_grad():
-            out = model(x, shift.to(device, torch.float64), communication=self.communication, per_graph=True)
+            out = model(x, shift.to(device, torch.float64), communication=self.communication, per_graph=True,
+                        maps=maps)
         out = out.cpu().numpy() * self.action_gain
         return limit_speed(out, self.max_speed)
 

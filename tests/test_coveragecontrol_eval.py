@@ -1,0 +1,161 @@
+"""`python -m benchmarks coveragecontrol` beyond the CVT baselines: learned controllers (``--models``),
+merging into an existing result (``--merge``) and the transfer cases (``--transfer``), on the
+registered task's worlds with 2 worlds x 3 steps."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import pytest
+import torch
+
+from benchmarks import coveragecontrol
+from benchmarks.__main__ import main
+from coverage_env.config import CoverageConfig
+from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, save_checkpoint
+
+TINY = ["--worlds", "2", "--steps", "3", "--batch", "2", "--no-progress"]
+CVTS = ["ClairvoyantCVT", "CentralizedCVT", "DecentralizedCVT"]
+
+
+def parse(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    coveragecontrol.add_arguments(parser)
+    return parser.parse_args([*TINY, *argv])
+
+
+def checkpoint(path, seed: int):
+    """A paper-input GNN (untrained, weights from `seed`) saved for the registered task."""
+    torch.manual_seed(seed)
+    return save_checkpoint(path, CoverageGNN(GNNConfig()), {"env_config": CoverageConfig.coveragecontrol()})
+
+
+def read(folder) -> dict:
+    return json.loads((folder / "results.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory):
+    """A result folder with the three CVTs and the checkpoint ``tiny-gnn.pt``: (folder, checkpoint)."""
+    root = tmp_path_factory.mktemp("coveragecontrol")
+    model = checkpoint(root / "tiny-gnn.pt", 0)
+    coveragecontrol.run(parse("--out", str(root / "out"), "--models", str(model)))
+    return root / "out", model
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """The labels `run_controller` is called with, in order."""
+    calls = []
+    real = coveragecontrol.run_controller
+
+    def counting(name, *args, **kwargs):
+        calls.append(name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(coveragecontrol, "run_controller", counting)
+    return calls
+
+
+def test_a_model_runs_beside_the_baselines_under_its_checkpoints_label(evaluated):
+    out, model = evaluated
+    results = read(out)
+    assert list(results["costs"]) == [*CVTS, "tiny-gnn"]
+    assert results["models"]["tiny-gnn"]["source"] == str(model)
+    assert results["models"]["tiny-gnn"]["weights_sha256"] == GNNPolicy.from_checkpoint(model).metadata["weights_sha256"]
+    row = results["summary"]["tiny-gnn"]
+    assert row["horizon_ratio_mean"] > 0 and row["over_decentralized_mean"] > 0 and row["published_horizon_ratio"] is None
+    assert results["summary"]["DecentralizedCVT"]["over_decentralized_mean"] == 1.0
+    markdown = (out / "results.md").read_text()
+    assert markdown.startswith("# Controllers on") and "| tiny-gnn |" in markdown and f"`{model}`" in markdown
+    assert "tiny-gnn_over_clairvoyant_mean" in (out / "normalized_cost.csv").read_text()
+    assert "\ntiny-gnn," in (out / "summary.csv").read_text()
+    # one constructor for every controller
+    assert type(coveragecontrol.make_controller("DecentralizedCVT")).__name__ == "DecentralizedCVT"
+    assert isinstance(coveragecontrol.make_controller("paper-k2"), GNNPolicy)
+    assert coveragecontrol.controller_label(str(model)) == "tiny-gnn"
+
+
+def test_merge_keeps_the_baselines_and_computes_only_the_models(evaluated, counted, tmp_path):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    other = checkpoint(tmp_path / "other-gnn.pt", 1)
+    results = coveragecontrol.run(parse("--out", str(out), "--merge", "--models", str(other)))
+    assert counted == ["other-gnn"]
+    assert results["reused"] == [*CVTS, "tiny-gnn"] and list(results["costs"]) == [*CVTS, "tiny-gnn", "other-gnn"]
+    before, after = read(first), read(out)
+    for name in [*CVTS, "tiny-gnn"]:
+        assert after["costs"][name] == before["costs"][name]
+        assert after["summary"][name]["seconds"] == before["summary"][name]["seconds"]
+    assert after["models"]["tiny-gnn"] == before["models"]["tiny-gnn"] and "other-gnn" in after["models"]
+    markdown = (out / "results.md").read_text()
+    assert "| other-gnn |" in markdown and "| tiny-gnn |" in markdown and "Kept from this folder" in markdown
+    # a model asked for again is recomputed; a CVT asked for that the result holds is not
+    counted.clear()
+    coveragecontrol.run(parse("--out", str(out), "--merge", "--models", str(other), "--controllers", "CentralizedCVT"))
+    assert counted == ["other-gnn"]
+
+
+def test_merge_refuses_a_result_of_another_config_or_seeds(evaluated, counted, tmp_path):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    with pytest.raises(ValueError, match=r"config \(max_cycles 3 there, 4 here\)"):
+        coveragecontrol.run(parse("--out", str(out), "--merge", "--steps", "4"))
+    with pytest.raises(ValueError, match=r"seeds 5000000\.\. \(2 worlds\) there, 7\.\. \(2\) here"):
+        coveragecontrol.run(parse("--out", str(out), "--merge", "--first-seed", "7",
+                                  "--test-set", str(tmp_path / "other")))
+    assert counted == [] and read(out) == read(first)
+
+
+def test_a_transfer_case_writes_its_result_folder_and_the_table(evaluated, tmp_path):
+    first, model = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    table = coveragecontrol.run(parse("--out", str(out), "--transfer-only", "--transfer", "comm-64",
+                                      "--transfer-worlds", "2", "--models", str(model)))
+    case = out / "transfer" / "comm-64"
+    for name in ("results.json", "results.md", "normalized_cost.csv", "summary.csv", "normalized_cost.png",
+                 "test_set/manifest.json", "test_set/worlds.npz"):
+        assert (case / name).stat().st_size > 0
+    results = read(case)
+    assert results["config"]["comm_radius"] == 64.0 and results["seeds"] == [5_000_000, 5_000_001]
+    assert list(results["costs"]) == [*CVTS, "tiny-gnn"] and "transfer case comm-64" in (case / "results.md").read_text()
+    assert [row["case"] for row in table["rows"]] == ["base", "comm-64"]  # base: the main result of this config
+    assert json.loads((out / "transfer.json").read_text()) == table
+    row = table["rows"][1]["controllers"]["tiny-gnn"]
+    assert row["over_decentralized_mean"] == results["summary"]["tiny-gnn"]["over_decentralized_mean"]
+    markdown = (out / "transfer.md").read_text()
+    assert "| comm-64 | comm_radius 64 | 2 | 3 |" in markdown and "tiny-gnn" in markdown and "5.22" in markdown
+    assert read(out) == read(first)  # --transfer-only leaves the main result alone
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--transfer", "everywhere"], "argument --transfer: invalid choice: 'everywhere'"),
+    (["--models", "missing.pt"], "argument --models: missing.pt does not exist"),
+    (["--models", "no-such-gnn"], "argument --models: 'no-such-gnn' is neither a .pt checkpoint path nor a shipped GNN"),
+])
+def test_bad_options_are_refused_in_one_line(argv, message, capsys):
+    with pytest.raises(SystemExit) as failure:
+        main(["coveragecontrol", *argv])
+    assert failure.value.code == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_refused_settings_are_one_line_errors(tmp_path, capsys):
+    with pytest.raises(SystemExit) as failure:
+        main(["coveragecontrol", "--transfer-only", "--out", str(tmp_path)])
+    assert failure.value.code == 1 and capsys.readouterr().err == "error: --transfer-only needs --transfer CASE ...\n"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    with pytest.raises(ValueError, match=r"share one: gnn \(.*a/gnn\.pt, .*b/gnn\.pt\)"):
+        coveragecontrol.check_labels([str(checkpoint(tmp_path / "a" / "gnn.pt", 0)),
+                                      str(checkpoint(tmp_path / "b" / "gnn.pt", 0))])
+    with pytest.raises(ValueError, match="DecentralizedCVT"):
+        coveragecontrol.check_labels([str(checkpoint(tmp_path / "DecentralizedCVT.pt", 0))])
