@@ -32,7 +32,8 @@ COMMANDS = {
     "qualitative": ("benchmarks.experiments", "trajectory figures (paper Fig. 7) and episode GIFs"),
     "all": ("benchmarks.experiments", "every paper experiment (exp1-4, qualitative), sharing models"),
     "coveragecontrol": ("benchmarks.coveragecontrol",
-                        "the CVT baselines on coverage_env/CoverageControl-v0's saved test set, normalized cost"),
+                        "controllers (CVT baselines, learned GNNs) on coverage_env/CoverageControl-v0's saved "
+                        "test set, normalized cost; transfer cases"),
 }
 
 

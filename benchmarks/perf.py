@@ -229,6 +229,52 @@ def coveragecontrol_state_bytes(repeats: int) -> tuple[float, str]:
                              f"{32 * 1024 * 1024 * 4:,}; all state {sum(sizes.values()):,} B)")
 
 
+def _coveragecontrol_data(folder: str, episodes: int) -> dict:
+    """Generate `episodes` ClairvoyantCVT episodes of CoverageControl-v0 with maps, one state in 5
+    (the shipped coveragecontrol-lpac model's data settings), on all cores; the manifest."""
+    from imitation.dataset import generate
+
+    config = CoverageConfig.coveragecontrol(obs_mode="maps")
+    return generate(folder, config, episodes, shard_size=5, expert={"policy": "ClairvoyantCVT"}, progress=False,
+                    sample_every=5)
+
+
+def coveragecontrol_generation_episodes_per_second(repeats: int) -> tuple[float, str]:
+    """Expert data for CoverageControl-v0: episodes per second and bytes on disk per robot sample."""
+    import tempfile
+    from pathlib import Path
+
+    episodes, sizes = 10, []
+
+    def run() -> None:
+        with tempfile.TemporaryDirectory() as folder:
+            manifest = _coveragecontrol_data(folder, episodes)
+            samples = episodes * len(range(0, manifest["config"]["max_cycles"], 5)) * manifest["config"]["n_robots"]
+            sizes.append(sum(f.stat().st_size for f in Path(folder).glob("shard-*.npz")) / samples)
+
+    seconds = median_seconds(run, max(1, repeats // 2))
+    return episodes / seconds, (f"ClairvoyantCVT episodes/s, CoverageControl-v0 with maps, 1 state in 5, all cores; "
+                                f"{statistics.median(sizes):,.0f} B on disk per robot sample (compressed float16 maps)")
+
+
+def coveragecontrol_training_samples_per_second(repeats: int) -> tuple[float, str]:
+    """BC throughput of the coveragecontrol-lpac architecture (`GNNConfig.coveragecontrol`) at
+    batch 32 graphs, in robot samples (one robot's maps, features and label) per second."""
+    import tempfile
+
+    from imitation.dataset import load
+    from imitation.train import TrainConfig, train_bc
+    from policies.gnn import GNNConfig
+
+    with tempfile.TemporaryDirectory() as folder:
+        _coveragecontrol_data(folder, 4)
+        data = load(folder)
+    config = TrainConfig(epochs=repeats + 1, batch_size=32, val_fraction=0.0)
+    result = train_bc(data, GNNConfig.coveragecontrol(), config, progress=False)
+    graphs_per_second = statistics.median(row["samples_per_s"] for row in result.history[1:])
+    return graphs_per_second * data["features"].shape[2], "robot samples/s, BC, GNNConfig.coveragecontrol(), batch 32 graphs x 32 robots, CPU"
+
+
 def torchrl_env_steps_per_second(repeats: int) -> tuple[float, str]:
     """Env steps/s of `CoverageTorchRLEnv` at B = 256 with random actions, beside SuperSuit +
     SB3's vectorized route over the same PettingZoo env (256 copies, one agent slot per robot),
@@ -277,6 +323,8 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "coveragecontrol_step_1": coveragecontrol_step_1_ms,
     "coveragecontrol_step_16": coveragecontrol_step_16_ms,
     "coveragecontrol_state": coveragecontrol_state_bytes,
+    "coveragecontrol_generation": coveragecontrol_generation_episodes_per_second,
+    "coveragecontrol_training": coveragecontrol_training_samples_per_second,
     "torchrl_env": torchrl_env_steps_per_second,
 }
 
