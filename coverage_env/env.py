@@ -52,10 +52,11 @@ class CoverageEnv(ParallelEnv):
     padded) and "neighbour_mask" (MultiBinary(max_neighbours)).
 
     `obs_mode="maps"` (with `memory`, e.g. ``coverage_env/CoverageControl-v0``): a `Dict` with
-    "features" and "maps", Box(4, obs_map_size, obs_map_size) float32, LPAC's perception input:
+    "features" and "maps", Box(5, obs_map_size, obs_map_size) float32, LPAC's perception input:
     the explored local map (CoverageControl's units: the largest density pixel is 1), the
     neighbours within `comm_radius` as relative x and y channels (Δ / comm_radius), and the
-    boundary; see `CoverageSim.map_observations`.
+    boundary; and the share of the window the robot has explored; see
+    `CoverageSim.map_observations`.
 
     With `memory` (``coverage_env/CoverageControl-v0``) the features are those of the robot's
     explored map over its local Voronoi cell (the robots within `comm_radius`, clipped to its

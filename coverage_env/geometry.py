@@ -964,28 +964,31 @@ def local_maps(positions: np.ndarray, tables: np.ndarray, intervals: np.ndarray,
                unknown: np.ndarray, scale: np.ndarray, origin: tuple[float, float], resolution: float, window: int,
                pooled: int) -> tuple[np.ndarray, np.ndarray]:
     """LPAC's local map and boundary channels (CoverageControl's ``GetRobotLocalMap`` and
-    ``GetRobotObstacleMap``), average-pooled.
+    ``GetRobotObstacleMap``) and the explored share, average-pooled.
 
     For robot i of env b: the `window`-pixel square around its nearest grid point (as
     `window_bounds`) of its explored map (φ on set i of ``intervals[b]``, ``unknown[b]`` elsewhere,
     0 outside the raster), times ``scale[b]``, pooled to `pooled` x `pooled` by averaging blocks of
-    (window / pooled)² pixels; and the fraction of each block outside the raster (CoverageControl:
-    1 outside, 0 inside). φ over a run of pixels comes from the row tables' prefix sums.
+    (window / pooled)² pixels; the fraction of each block outside the raster (CoverageControl:
+    1 outside, 0 inside); and the fraction of each block the robot has explored. φ over a run of
+    pixels comes from the row tables' prefix sums.
 
-    Returns two (B, N, pooled, pooled) float32 arrays: maps, boundary.
+    Returns three (B, N, pooled, pooled) float32 arrays: maps, boundary, explored.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     batch, n = positions.shape[:2]
     maps = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
     boundary = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
+    explored = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
     _local_maps(positions, tables, intervals, counts, np.asarray(unknown, dtype=np.float64),
                 np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
-                int(pooled), maps, boundary)
-    return maps, boundary
+                int(pooled), maps, boundary, explored)
+    return maps, boundary, explored
 
 
 @numba.njit(cache=True)
-def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, boundary):
+def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, boundary,
+                explored_share):
     nx = tables.shape[1]
     ny = tables.shape[2] - 1
     factor = window // pooled
@@ -1028,3 +1031,4 @@ def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h,
                     inside = rows_inside[br] * columns_inside[c]
                     maps[b, i, br, c] = (phi[br, c] + unknown[b] * (inside - explored[br, c])) * scale[b] / area
                     boundary[b, i, br, c] = 1.0 - inside / area
+                    explored_share[b, i, br, c] = explored[br, c] / area

@@ -69,6 +69,11 @@ _START_ATTEMPTS = 1000
 _AREA_CHUNK = 65536  # configurations per kernel call of `area_offsets` (bounds its memory)
 
 
+#: Channels of `CoverageSim.map_observations`: explored map, neighbours' Δx and Δy, boundary,
+#: explored share.
+MAP_CHANNELS = 5
+
+
 class CoverageSim:
     """B coverage environments of one `CoverageConfig`, stepped together."""
 
@@ -353,8 +358,9 @@ class CoverageSim:
                                 self.domain.origin, self.domain.resolution, False, peaks=self.peak_density)
 
     def map_observations(self) -> np.ndarray:
-        """(B, N, 4, S, S) float32, S = `obs_map_size`: LPAC's perception input per robot
-        (CoverageControl's ``CoverageEnvUtils.get_maps`` with communication maps):
+        """(B, N, `MAP_CHANNELS`, S, S) float32, S = `obs_map_size`: LPAC's perception input per
+        robot (CoverageControl's ``CoverageEnvUtils.get_maps`` with communication maps), and what
+        the robot has explored:
 
         0. its explored map in the `local_map_size` window around its nearest grid point, in
            CoverageControl's units (the density's largest pixel is 1, unexplored pixels
@@ -363,18 +369,23 @@ class CoverageSim:
         1, 2. the robots within `comm_radius` (all of them, as CoverageControl's
            ``GetRelativePositonsNeighbors``, not only Voronoi neighbours): at cell
            round(Δ · S / (2 R h) + S / 2 - h / 2) the sum of their Δx / R and Δy / R;
-        3. the boundary: the fraction of each pooled cell outside the world.
+        3. the boundary: the fraction of each pooled cell outside the world;
+        4. the explored share: the fraction of each pooled cell the robot has sensed. Channel 0
+           alone cannot tell an explored pixel of zero density from an unexplored one (with
+           `unknown_importance` 0, CoverageControl's default, both are 0); this channel can.
         """
         self._require_memory()
         config = self.config
         size = config.obs_map_size
         window = self.local_pixels
         scale = 1.0 / self.peak_density
-        maps, boundary = local_maps(self.positions, self.tables, self.explored, self.explored_counts,
-                                    self.unknown_value, scale, self.domain.origin, self.domain.resolution, window, size)
-        out = np.zeros(maps.shape[:2] + (4, size, size), dtype=np.float32)
+        maps, boundary, explored = local_maps(self.positions, self.tables, self.explored, self.explored_counts,
+                                              self.unknown_value, scale, self.domain.origin, self.domain.resolution,
+                                              window, size)
+        out = np.zeros(maps.shape[:2] + (MAP_CHANNELS, size, size), dtype=np.float32)
         out[:, :, 0] = maps
         out[:, :, 3] = boundary
+        out[:, :, 4] = explored
         radius, h = config.comm_radius, self.domain.resolution
         relative = self.positions[:, None, :, :] - self.positions[:, :, None, :]  # [b, i, j] = p_j - p_i
         near = np.linalg.norm(relative, axis=-1) < radius
@@ -388,10 +399,10 @@ class CoverageSim:
         return out
 
     def map_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(4, S, S) low and high of `map_observations` for one robot."""
+        """(`MAP_CHANNELS`, S, S) low and high of `map_observations` for one robot."""
         size = self.config.obs_map_size
-        low = np.zeros((4, size, size), dtype=np.float32)
-        high = np.ones((4, size, size), dtype=np.float32)
+        low = np.zeros((MAP_CHANNELS, size, size), dtype=np.float32)
+        high = np.ones((MAP_CHANNELS, size, size), dtype=np.float32)
         high[0] = max(1.0, self.config.unknown_importance)
         low[1:3] = -(self.config.n_robots - 1)
         high[1:3] = self.config.n_robots - 1

@@ -67,7 +67,7 @@ import coverage_env
 from coverage_env.config import CoverageConfig, is_int
 from coverage_env.domain import Domain
 from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
-from coverage_env.sim import area_offsets
+from coverage_env.sim import MAP_CHANNELS, area_offsets
 from policies.rollout import rollout as batched_rollout
 
 MANIFEST = "manifest.json"
@@ -430,7 +430,7 @@ def _read_shard(folder: Path, entry: dict, config: CoverageConfig, sample_every:
                 "seeds": ((e,), np.int64)}
     if config.obs_mode == "maps":
         size = config.obs_map_size
-        expected[MAPS] = ((e, t, n, 4, size, size), np.float16)
+        expected[MAPS] = ((e, t, n, MAP_CHANNELS, size, size), np.float16)
     with np.load(shard, allow_pickle=False) as data:
         missing = sorted(set(expected) - set(data.files))
         if missing:

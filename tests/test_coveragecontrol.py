@@ -400,14 +400,16 @@ def test_map_observations_equal_an_independent_rasterization(unknown):
     for _ in range(12):
         sim.step(rng.normal(size=(2, 6, 2)) * 3.0)
     maps = sim.map_observations()
-    assert maps.shape == (2, 6, 4, 8, 8) and maps.dtype == np.float32
+    assert maps.shape == (2, 6, 5, 8, 8) and maps.dtype == np.float32
     window, size = 48, 8
     for b in range(2):
         peak = sim.density[b].max()
         for i in range(6):
-            # channel 0 and 3: pad the dense explored map with zeros, cut the window, average blocks
+            # channels 0, 3, 4: pad the dense maps with zeros, cut the window, average blocks
             padded = np.zeros((128 + 2 * window, 128 + 2 * window))
             padded[window:-window, window:-window] = sim.explored_map(b, i) / peak
+            sensed = np.zeros_like(padded)
+            sensed[window:-window, window:-window] = sim.explored_mask(b, i)
             world = np.zeros_like(padded)
             world[window:-window, window:-window] = 1.0
             gx, gy = (int(math.floor(v + 0.5)) - window // 2 + window for v in sim.positions[b, i])
@@ -415,6 +417,9 @@ def test_map_observations_equal_an_independent_rasterization(unknown):
             outside = 1 - world[gx:gx + window, gy:gy + window].reshape(size, 6, size, 6).mean(axis=(1, 3))
             np.testing.assert_allclose(maps[b, i, 0], cut, rtol=1e-5, atol=1e-6)
             np.testing.assert_allclose(maps[b, i, 3], outside, atol=1e-6)
+            share = sensed[gx:gx + window, gy:gy + window].reshape(size, 6, size, 6).mean(axis=(1, 3))
+            np.testing.assert_allclose(maps[b, i, 4], share, atol=1e-6)
+            assert 0 < maps[b, i, 4].max() <= 1
             # channels 1, 2: every robot within range, by CoverageControl's formula
             expected = np.zeros((2, size, size))
             for j in range(6):

@@ -14,7 +14,7 @@ import torch
 import coverage_env  # noqa: F401  (registers the ids)
 from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
-from coverage_env.sim import CoverageSim
+from coverage_env.sim import MAP_CHANNELS, CoverageSim
 from imitation.dataset import rollout
 from imitation.train import TrainConfig, tensors, train_bc
 from policies import ClairvoyantCVT
@@ -87,9 +87,9 @@ def hop_distances(adjacency: np.ndarray, source: int) -> np.ndarray:
 
 
 def inputs(n: int, rng: np.random.Generator, dtype=torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
-    """Random features [p - c, m] (n, 3) and maps (n, 4, 8, 8)."""
+    """Random features [p - c, m] (n, 3) and maps (n, MAP_CHANNELS, 8, 8)."""
     x = np.concatenate([rng.normal(0, 1, (n, 2)), rng.uniform(0, 0.2, (n, 1))], axis=1)
-    maps = rng.uniform(0, 1, (n, 4, 8, 8))
+    maps = rng.uniform(0, 1, (n, MAP_CHANNELS, 8, 8))
     return torch.as_tensor(x, dtype=dtype), torch.as_tensor(maps, dtype=dtype)
 
 
@@ -148,7 +148,7 @@ def test_architecture_shapes_and_encoder_input_checks():
     assert out.shape == (5, 2)
     assert torch.equal(out, model(x[None], shift[None], maps=maps[None])[0])
     with pytest.raises(ValueError, match="maps"):
-        model(x, shift, maps=torch.zeros(5, 4, 16, 16, dtype=torch.float64))  # side 16 for an 8 x 8 encoder
+        model(x, shift, maps=torch.zeros(5, MAP_CHANNELS, 16, 16, dtype=torch.float64))  # side 16 for an 8 x 8 encoder
     with pytest.raises(ValueError, match="maps"):
         model(x[None], shift[None], maps=maps[None, :4])  # 4 robots' maps for 5 robots
 
@@ -172,7 +172,7 @@ def test_locality_maps_and_features(k_hops, layers, graph, per_graph):
     for other in range(n):
         x2, maps2 = x.clone(), maps.clone()
         x2[0, other] += torch.tensor([0.7, -0.4, 0.3], dtype=torch.float64)
-        maps2[0, other] = torch.as_tensor(rng.uniform(0, 1, (4, 8, 8)))
+        maps2[0, other] = torch.as_tensor(rng.uniform(0, 1, (MAP_CHANNELS, 8, 8)))
         out = model(x2, shift, per_graph=per_graph, maps=maps2)[0]
         dist = hop_distances(adjacency, other)
         for target in range(n):
@@ -201,7 +201,7 @@ def test_maps_alone_reach_exactly_the_k_l_hop_neighbourhood(per_graph):
     base = model(x[None], shift, per_graph=per_graph, maps=maps[None])[0]
     for other in (0, 4, 9):
         maps2 = maps.clone()
-        maps2[other] = torch.as_tensor(rng.uniform(0, 1, (4, 8, 8)))
+        maps2[other] = torch.as_tensor(rng.uniform(0, 1, (MAP_CHANNELS, 8, 8)))
         out = model(x[None], shift, per_graph=per_graph, maps=maps2[None])[0]
         moved = {i for i in range(n) if not torch.equal(out[i], base[i])}
         assert moved == {i for i in range(n) if abs(i - other) <= k_hops * layers}, other
@@ -219,7 +219,7 @@ def test_zero_hops_perception_is_per_robot(per_graph):
     base = model(x[None], shift, per_graph=per_graph, maps=maps[None])[0]
     for j in range(n):
         maps2 = maps.clone()
-        maps2[j] = torch.as_tensor(rng.uniform(0, 1, (4, 8, 8)))
+        maps2[j] = torch.as_tensor(rng.uniform(0, 1, (MAP_CHANNELS, 8, 8)))
         out = model(x[None], shift, per_graph=per_graph, maps=maps2[None])[0]
         assert not torch.equal(out[j], base[j]), j
         others = [i for i in range(n) if i != j]
@@ -331,7 +331,7 @@ def test_perception_model_without_maps_raises():
     with pytest.raises(ValueError, match="maps"):
         model(torch.as_tensor(features), model.shift_operator(adjacency, positions))
     with pytest.raises(ValueError, match="maps"):  # maps of another size than the encoder's
-        policy.act_batch(features, adjacency, positions, maps=np.zeros((1, 6, 4, 16, 16), np.float32))
+        policy.act_batch(features, adjacency, positions, maps=np.zeros((1, 6, MAP_CHANNELS, 16, 16), np.float32))
     # The PettingZoo loop of an env whose observations hold no maps.
     env = CoverageEnv(config=small_cc(obs_mode="paper"))
     observations, infos = env.reset(seed=1)
@@ -427,7 +427,7 @@ def map_data() -> dict[str, np.ndarray]:
 
 
 def test_rollout_records_the_maps(map_data):
-    assert map_data["maps"].shape == (2, 4, 6, 4, 8, 8) and map_data["maps"].dtype == np.float16
+    assert map_data["maps"].shape == (2, 4, 6, MAP_CHANNELS, 8, 8) and map_data["maps"].dtype == np.float16
     assert map_data["features"].shape == (2, 4, 6, 3) and map_data["actions"].shape == (2, 4, 6, 2)
     sim = CoverageSim(small_cc(max_cycles=20), n_envs=1)
     sim.reset(seeds=[0])
@@ -449,7 +449,7 @@ def test_train_bc_with_perception_lowers_the_loss(map_data):
 
 def test_tensors_needs_maps_for_a_cnn_model(map_data):
     samples = tensors(map_data, cnn_config())
-    assert samples.maps.shape == (8, 6, 4, 8, 8) and samples.maps.dtype == torch.float16
+    assert samples.maps.shape == (8, 6, MAP_CHANNELS, 8, 8) and samples.maps.dtype == torch.float16
     assert samples.features.shape == (8, 6, 3)
     assert tensors(map_data, GNNConfig()).maps is None  # the paper model leaves them out
     without = {name: array for name, array in map_data.items() if name != "maps"}

@@ -36,7 +36,7 @@ def test_sampled_rollout_keeps_every_kth_state_of_the_full_one():
     full = batched_rollout(ClairvoyantCVT(), config, [3, 4], record=("features", "positions", "maps", "actions"))
     sampled = rollout(config, [3, 4], ClairvoyantCVT(), sample_every=5)
     kept = [0, 5, 10]
-    assert sampled["maps"].dtype == np.float16 and sampled["maps"].shape == (2, 3, 6, 4, 8, 8)
+    assert sampled["maps"].dtype == np.float16 and sampled["maps"].shape == (2, 3, 6, 5, 8, 8)
     np.testing.assert_array_equal(sampled["maps"], full["maps"][:, kept])
     np.testing.assert_array_equal(sampled["features"], full["features"][:, kept])
     np.testing.assert_array_equal(sampled["positions"], full["positions"][:, kept].astype(np.float32))
@@ -60,7 +60,7 @@ def test_map_pipeline_in_miniature(tmp_path, capsys):
     assert manifest["expert"] == {"policy": "ClairvoyantCVT"} and manifest["sample_every"] == 4
     assert "maps" in manifest["arrays"]
     loaded = load(data)
-    assert loaded["maps"].shape == (4, 3, 6, 4, 8, 8) and loaded["maps"].dtype == np.float16
+    assert loaded["maps"].shape == (4, 3, 6, 5, 8, 8) and loaded["maps"].dtype == np.float16
     expected = rollout(small_config(), [0, 1], ClairvoyantCVT(), sample_every=4)
     for name, array in expected.items():
         np.testing.assert_array_equal(loaded[name][:2], array)
@@ -75,7 +75,7 @@ def test_map_pipeline_in_miniature(tmp_path, capsys):
     main(["dagger", "--data", str(data), "--init", str(model), "--out", str(tmp_path / "models" / "cc-dagger.pt"),
           "--rounds", "1", "--episodes-per-round", "2", "--epochs", "1", "--batch-size", "4"])
     rounds = load(tmp_path / "models" / "cc-dagger.rollouts" / "round-00")
-    assert rounds["maps"].shape == (2, 3, 6, 4, 8, 8)
+    assert rounds["maps"].shape == (2, 3, 6, 5, 8, 8)
     relabelled = json.loads((tmp_path / "models" / "cc-dagger.rollouts" / "round-00" / "manifest.json").read_text())
     assert relabelled["sample_every"] == 4 and relabelled["expert"]["policy"] == "ClairvoyantCVT"
     # The learner drove: its states differ from the expert's own rollouts of those seeds.
@@ -104,7 +104,7 @@ def test_a_map_shard_with_wrong_map_dtype_is_refused(tmp_path):
 
     manifest["shards"]["0"]["sha256"] = sha256_file(shard)
     (data / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(DatasetError, match=r"array maps is float32 .* expected float16 \(1, 2, 6, 4, 8, 8\)"):
+    with pytest.raises(DatasetError, match=r"array maps is float32 .* expected float16 \(1, 2, 6, 5, 8, 8\)"):
         load(data)
 
 

@@ -82,8 +82,8 @@ class GNNConfig:
     appended to the scaled features as the first layer's input. The five fields below apply to
     "cnn" only."""
 
-    map_channels: int = 4
-    """Channels C of the map observation (`coverage_env.sim.CoverageSim.map_observations`: 4)."""
+    map_channels: int = 5
+    """Channels C of the map observation (`coverage_env.sim.MAP_CHANNELS`)."""
 
     map_size: int = 32
     """Side S of the map observation (``CoverageConfig.obs_map_size``)."""
