@@ -72,6 +72,8 @@ _AREA_CHUNK = 65536  # configurations per kernel call of `area_offsets` (bounds 
 #: Channels of `CoverageSim.map_observations`: explored map, neighbours' Δx and Δy, boundary,
 #: explored share.
 MAP_CHANNELS = 5
+#: The channels of `CoverageSim.map_observations` whose values are x and y components.
+MAP_VECTOR_CHANNELS = (1, 2)
 
 
 class CoverageSim:

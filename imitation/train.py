@@ -24,10 +24,13 @@ import torch
 from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig, is_real
+from imitation.augment import Symmetry, symmetries
 from policies.gnn import CoverageGNN, GNNConfig, shift_operator
 from policies.rollout import rollout
 
 SCHEDULES = ("constant", "cosine")
+#: Values of `TrainConfig.augment`: the symmetries (`imitation.augment`) batches are mapped by.
+AUGMENTATIONS = {"none": [], "flips": symmetries(square=False), "dihedral": symmetries(square=True)}
 # Samples whose shift operators are computed at once (bounds the float64 temporaries).
 _SHIFT_CHUNK = 65536
 
@@ -57,10 +60,16 @@ class TrainConfig:
     """Seeds the split, the initial weights and the batch order."""
     threads: int | None = None
     """torch CPU threads (None: torch's default)."""
+    augment: str = "none"
+    """Data augmentation: each training batch is mapped by a symmetry drawn at random (seeded)
+    from "flips" (the 4 mirror images, valid in any rectangle) or "dihedral" (all 8 symmetries of
+    the square, for square worlds such as CoverageControl's); "none" uses the data as it is."""
 
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
             raise ValueError(f"TrainConfig.schedule={self.schedule!r}: must be one of {SCHEDULES}")
+        if self.augment not in AUGMENTATIONS:
+            raise ValueError(f"TrainConfig.augment={self.augment!r}: must be one of {tuple(AUGMENTATIONS)}")
         for name, valid, rule in (("epochs", self.epochs >= 1, ">= 1"), ("batch_size", self.batch_size >= 1, ">= 1"),
                                   ("lr", is_real(self.lr) and 0 < self.lr < math.inf, "a finite number > 0"),
                                   ("weight_decay", is_real(self.weight_decay) and 0 <= self.weight_decay < math.inf,
@@ -171,6 +180,7 @@ def train_bc(
     model = model if model is not None else CoverageGNN(architecture or GNNConfig())
     samples = tensors(data, model.config)
     train_index, val_index = _split(samples.episodes, config)
+    group = AUGMENTATIONS[config.augment]
     optimizer = _adam(model, config)
     steps_per_epoch = math.ceil(len(train_index) / config.batch_size)
     scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps_per_epoch)
@@ -188,7 +198,7 @@ def train_bc(
         total = 0.0
         for step, begin in enumerate(range(0, len(permutation), config.batch_size)):
             batch = permutation[begin : begin + config.batch_size]
-            loss = _mse(model, *samples.batch(batch))
+            loss = _mse(model, *_augmented(samples.batch(batch), group, generator))
             loss_value = float(loss.detach())
             if not math.isfinite(loss_value):
                 raise TrainingDiverged(f"training diverged at epoch {epoch}, step {step}: the training loss is {loss_value}")
@@ -223,6 +233,16 @@ def train_bc(
         writer.close()
     model.eval()
     return TrainResult(model, best["loss"], best["epoch"], history, time.perf_counter() - start, len(train_index))
+
+
+def _augmented(batch: tuple[torch.Tensor, ...], group: list[Symmetry], generator: torch.Generator) -> tuple:
+    """`batch` (features, shift, labels, maps) mapped by a random symmetry of `group` (none: as it is)."""
+    if not group:
+        return batch
+    symmetry = group[int(torch.randint(len(group), (1,), generator=generator))]
+    features, shift, labels, maps = batch
+    return (symmetry.features(features), shift, symmetry.vectors(labels),
+            None if maps is None else symmetry.maps(maps))
 
 
 def _split(episodes: np.ndarray, config: TrainConfig) -> tuple[torch.Tensor, torch.Tensor]:
