@@ -96,10 +96,14 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
     return dataclass_from_arguments(TrainConfig, args)
 
 
-def _data_summary(folders: list[Path], manifests: list[dict], data: dict) -> dict:
+def _data_summary(folders: list[Path], manifests: list[dict]) -> dict:
+    """The datasets' folders, episodes, samples (graphs: the states kept) and seed ranges."""
     ranges = [[m["first_seed"], m["first_seed"] + m["episodes"] - 1] for m in manifests]
-    return {"folders": [str(f) for f in folders], "episodes": int(len(data["seeds"])),
-            "samples": int(data["features"].shape[0] * data["features"].shape[1]), "seed_ranges": ranges}
+    episodes = sum(m["episodes"] for m in manifests)
+    config = CoverageConfig.from_json(manifests[0]["config"])
+    states = len(range(0, config.max_cycles, manifests[0].get("sample_every", 1)))
+    return {"folders": [str(f) for f in folders], "episodes": episodes, "samples": episodes * states,
+            "seed_ranges": ranges}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -193,9 +197,8 @@ def _train(args: argparse.Namespace, command: str) -> None:
         if architecture.area_offsets:
             data = with_area_offsets(data, env_config)
         result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
-        summary = _data_summary(args.data, manifests, data)
-        save_checkpoint(args.out, result.model,
-                        checkpoint_metadata(env_config, summary, result, _train_config(args), command))
+        save_checkpoint(args.out, result.model, checkpoint_metadata(
+            env_config, _data_summary(args.data, manifests), result, _train_config(args), command))
     print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
 
 
@@ -207,19 +210,19 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
             locks.enter_context(writer_lock(folder))
         manifests = read_manifests(args.data)
         env_config = CoverageConfig.from_json(manifests[0]["config"])
-        data = load(args.data)
         model, metadata = load_checkpoint(args.init)
         validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
         expert, sample_every = _manifest_expert(manifests)
-        result, rounds = dagger(model, data, env_config, args.rounds, args.episodes_per_round, args.first_seed,
+        # load() inline: DAgger copies the data into its aggregate, and no second copy stays here.
+        result, rounds = dagger(model, load(args.data), env_config, args.rounds, args.episodes_per_round,
+                                args.first_seed,
                                 rollouts, _train_config(args), expert=expert, beta=args.beta,
                                 validation_seeds=validation, log_csv=args.log, tensorboard=args.tensorboard,
                                 action_gain=args.action_gain, sample_every=sample_every)
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init),
                  "initial_training": metadata.get("training"), "action_gain": args.action_gain}
-        summary = _data_summary(args.data, manifests, data)
-        save_checkpoint(args.out, result.model,
-                        checkpoint_metadata(env_config, summary, result, _train_config(args), command, extra))
+        save_checkpoint(args.out, result.model, checkpoint_metadata(
+            env_config, _data_summary(args.data, manifests), result, _train_config(args), command, extra))
     print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
 
 

@@ -64,7 +64,9 @@ def dagger(
     train_config = train_config or TrainConfig()
     if model.config.area_offsets and "area_offsets" not in base_data:
         base_data = with_area_offsets(base_data, env_config)
-    aggregate = {name: [array] for name, array in base_data.items()}
+    aggregate = _Aggregate(base_data, rounds * episodes_per_round)
+    base_episodes = aggregate.count
+    del base_data  # the aggregate holds the only copy once the caller holds none
     record = []
 
     def validation_reward(candidate: CoverageGNN) -> float:
@@ -73,7 +75,7 @@ def dagger(
     best_reward = validation_reward(model) if validation_seeds else -math.inf
     best: tuple[CoverageGNN, TrainResult | None] = (copy.deepcopy(model), None)
     if validation_seeds:
-        record.append({"round": -1, "episodes": len(base_data["seeds"]), "validation_final_reward": best_reward})
+        record.append({"round": -1, "episodes": base_episodes, "validation_final_reward": best_reward})
     for round_index in range(rounds):
         seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
         labeler = make_expert(expert)
@@ -84,9 +86,8 @@ def dagger(
                        {"dagger_round": round_index, "expert_share": share, **(expert or {})}, sample_every)
         if model.config.area_offsets:
             visited = with_area_offsets(visited, env_config)
-        for name, array in visited.items():
-            aggregate[name].append(array)
-        merged = {name: np.concatenate(arrays) for name, arrays in aggregate.items()}
+        aggregate.add(visited)
+        merged = aggregate.first(aggregate.count)
         tag = f"round-{round_index:02d}"
         round_csv = None if log_csv is None else Path(log_csv).with_name(f"{Path(log_csv).stem}-{tag}.csv")
         round_board = None if tensorboard is None else Path(tensorboard) / tag
@@ -106,9 +107,32 @@ def dagger(
         record.append(entry)
     best_model, best_result = best
     if best_result is None:
-        best_result = TrainResult(best_model, validation_loss(best_model, base_data, train_config), -1)
+        best_result = TrainResult(best_model, validation_loss(best_model, aggregate.first(base_episodes), train_config), -1)
     best_result.model = best_model
     return best_result, record
+
+
+class _Aggregate:
+    """DAgger's growing data set, allocated once for the base data and every round's episodes, so
+    that adding a round copies only that round (data with maps is large); `add` returns the
+    episodes so far as views (`first`)."""
+
+    def __init__(self, base: dict[str, np.ndarray], extra_episodes: int) -> None:
+        self.count = len(base["seeds"])
+        self.arrays = {name: np.empty((self.count + extra_episodes,) + array.shape[1:], array.dtype)
+                       for name, array in base.items()}
+        for name, array in base.items():
+            self.arrays[name][: self.count] = array
+
+    def add(self, episodes: dict[str, np.ndarray]) -> None:
+        added = len(episodes["seeds"])
+        for name, target in self.arrays.items():
+            target[self.count : self.count + added] = episodes[name]
+        self.count += added
+
+    def first(self, count: int) -> dict[str, np.ndarray]:
+        """The first `count` episodes, as views."""
+        return {name: array[:count] for name, array in self.arrays.items()}
 
 
 class MixedDriver:

@@ -379,34 +379,46 @@ def _folder_list(folders: Path | str | Iterable[Path | str]) -> list[Path]:
 
 
 def load(folders: Path | str | Iterable[Path | str]) -> dict[str, np.ndarray]:
-    """All shards of one or more dataset folders, concatenated along episodes.
+    """All shards of one or more dataset folders, concatenated along episodes (written into arrays
+    allocated once, so that loading needs no second copy of the data).
 
     Checks the manifests (`read_manifests`), that each folder holds every episode its manifest
-    declares and was asked for, and every shard: its checksum, and its arrays' dtypes and shapes
-    against the manifest's config (``n_robots``, ``max_cycles``), its episode count and seed range.
+    declares and was asked for, that all folders keep as many states per episode (the same
+    ``sample_every``), and every shard: its checksum, and its arrays' dtypes and shapes against
+    the manifest's config (``n_robots``, ``max_cycles``), its episode count and seed range.
     Raises `DatasetError` naming the folder, shard and field of the first disagreement.
     """
     folders = _folder_list(folders)
     manifests = read_manifests(folders)
     names = _arrays_of(CoverageConfig.from_json(manifests[0]["config"]))
-    parts: dict[str, list[np.ndarray]] = {name: [] for name in names}
+    every = {manifest.get("sample_every", 1) for manifest in manifests}
+    if len(every) > 1:
+        raise DatasetError(f"datasets {list(map(str, folders))} keep different shares of their states (sample_every "
+                           f"{sorted(every)}): their episodes have different lengths")
     for folder, manifest in zip(folders, manifests):
-        path = folder / MANIFEST
         held = sum(entry["episodes"] for entry in manifest["shards"].values())
         if held != manifest["episodes"]:
-            raise DatasetError(f"{path}: field episodes is {manifest['episodes']} but its shards hold {held} episodes: "
-                               "the manifest was edited or damaged")
+            raise DatasetError(f"{folder / MANIFEST}: field episodes is {manifest['episodes']} but its shards hold "
+                               f"{held} episodes: the manifest was edited or damaged")
         if held < manifest["requested_episodes"]:
             raise DatasetError(f"{folder} holds {held} of the {manifest['requested_episodes']} episodes of its "
                                "requested_episodes: its generation did not finish; rerun it with the same arguments")
+    total = sum(manifest["episodes"] for manifest in manifests)
+    if total == 0:
+        raise DatasetError(f"no finished shards in {list(map(str, folders))}")
+    out: dict[str, np.ndarray] = {}
+    filled = 0
+    for folder, manifest in zip(folders, manifests):
         config = CoverageConfig.from_json(manifest["config"])
         for index in sorted(manifest["shards"], key=int):
             arrays = _read_shard(folder, manifest["shards"][index], config, manifest.get("sample_every", 1))
+            count = len(arrays["seeds"])
             for name in names:
-                parts[name].append(arrays[name])
-    if not parts["seeds"]:
-        raise DatasetError(f"no finished shards in {list(map(str, folders))}")
-    return {name: np.concatenate(arrays) for name, arrays in parts.items()}
+                if name not in out:
+                    out[name] = np.empty((total,) + arrays[name].shape[1:], arrays[name].dtype)
+                out[name][filled : filled + count] = arrays[name]
+            filled += count
+    return out
 
 
 def _arrays_of(config: CoverageConfig) -> list[str]:

@@ -115,3 +115,11 @@ def test_a_perception_model_refuses_data_without_maps(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train", "--data", str(data), "--out", str(tmp_path / "m.pt"), "--epochs", "1", *MODEL_OPTIONS])
     assert "this GNN takes maps" in capsys.readouterr().err
+
+
+def test_datasets_that_keep_different_shares_of_their_states_are_refused_together(tmp_path):
+    for folder, every, first in (("a", "4", "0"), ("b", "6", "10")):
+        main(["generate", "--out", str(tmp_path / folder), "--episodes", "1", "--workers", "1", "--first-seed", first,
+              "--expert", "ClairvoyantCVT", "--sample-every", every, *SMALL_OPTIONS])
+    with pytest.raises(DatasetError, match=r"sample_every \[4, 6\]"):
+        load([tmp_path / "a", tmp_path / "b"])
