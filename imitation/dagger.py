@@ -82,8 +82,8 @@ def dagger(
         share = beta ** (round_index + 1) if beta > 0 else 0.0
         driver = MixedDriver(labeler, GNNPolicy(model, action_gain=action_gain), share, seed=round_index)
         visited = rollout(env_config, seeds, labeler, driver=driver, sample_every=sample_every)
-        save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config,
-                       {"dagger_round": round_index, "expert_share": share, **(expert or {})}, sample_every)
+        save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config, expert or {}, sample_every,
+                       note={"dagger_round": round_index, "expert_share": share})
         if model.config.area_offsets:
             visited = with_area_offsets(visited, env_config)
         aggregate.add(visited)

@@ -469,17 +469,18 @@ def with_area_offsets(data: dict[str, np.ndarray], config: CoverageConfig) -> di
     return {**data, "area_offsets": offsets}
 
 
-def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: CoverageConfig, note: dict,
-                   sample_every: int = 1) -> dict:
-    """Write already-collected episodes (e.g. one DAgger round, every `sample_every`-th state) as a
-    one-shard dataset, holding the folder's `writer_lock`."""
+def save_aggregate(folder: Path | str, arrays: dict[str, np.ndarray], config: CoverageConfig, expert: dict,
+                   sample_every: int = 1, note: dict | None = None) -> dict:
+    """Write already-collected episodes (e.g. one DAgger round, every `sample_every`-th state,
+    labelled by the expert of settings `expert`) as a one-shard dataset, holding the folder's
+    `writer_lock`; `note` (e.g. the DAgger round) goes into the manifest's ``"note"``."""
     spec = ShardSpec(0, tuple(int(s) for s in arrays["seeds"]))
     seeds = [int(arrays["seeds"].min()), int(arrays["seeds"].max()) + 1]
     with writer_lock(folder) as folder:
         digest = write_shard(folder, spec, arrays)
         manifest = {
             "config": config.to_json(), "shard_size": len(spec.seeds), "first_seed": int(spec.seeds[0]),
-            "expert": note,
+            "expert": dict(expert), **({"note": note} if note else {}),
             "shards": {"0": {"file": spec.filename, "episodes": len(spec.seeds), "seeds": seeds, "sha256": digest}},
             "episodes": len(spec.seeds), "requested_episodes": len(spec.seeds), "arrays": _arrays_of(config),
             "version": coverage_env.__version__, **({"sample_every": sample_every} if sample_every != 1 else {}),

@@ -77,7 +77,12 @@ def test_map_pipeline_in_miniature(tmp_path, capsys):
     rounds = load(tmp_path / "models" / "cc-dagger.rollouts" / "round-00")
     assert rounds["maps"].shape == (2, 3, 6, 5, 8, 8)
     relabelled = json.loads((tmp_path / "models" / "cc-dagger.rollouts" / "round-00" / "manifest.json").read_text())
-    assert relabelled["sample_every"] == 4 and relabelled["expert"]["policy"] == "ClairvoyantCVT"
+    assert relabelled["sample_every"] == 4 and relabelled["expert"] == {"policy": "ClairvoyantCVT"}
+    assert relabelled["note"] == {"dagger_round": 0, "expert_share": 0.0}
+    # A DAgger round's folder is a dataset like any other: DAgger can start from it.
+    main(["dagger", "--data", str(tmp_path / "models" / "cc-dagger.rollouts" / "round-00"), "--init", str(model),
+          "--out", str(tmp_path / "again" / "cc.pt"), "--rounds", "1", "--episodes-per-round", "1", "--first-seed",
+          "7000", "--epochs", "1", "--batch-size", "4"])
     # The learner drove: its states differ from the expert's own rollouts of those seeds.
     expert_states = rollout(small_config(), rounds["seeds"], ClairvoyantCVT(), sample_every=4)
     assert not np.array_equal(rounds["positions"][:, 1:], expert_states["positions"][:, 1:])
