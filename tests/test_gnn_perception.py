@@ -458,3 +458,45 @@ def test_tensors_needs_maps_for_a_cnn_model(map_data):
     with pytest.raises(ValueError, match="maps"):
         train_bc(without, cnn_config(), TrainConfig(epochs=1, val_fraction=0.0), progress=False)
     assert tensors(without, GNNConfig()).maps is None
+
+
+def test_edge_radius_makes_the_edge_weights_relative_to_the_communication_range():
+    from policies.gnn import CoverageGNN, GNNConfig
+
+    torch.manual_seed(0)
+    model = CoverageGNN(GNNConfig(perception="cnn", map_size=8, cnn_layers=2, cnn_channels=4, cnn_features=8,
+                                  edge_scale=0.025, k_hops=2))
+    actions = {}
+    for radius in (40.0, 80.0):
+        config = CoverageConfig.coveragecontrol(width=128.0, length=128.0, n_robots=6, n_peaks=6,
+                                                sigma_range=(6.0, 9.0), sensor_size=16.0, comm_radius=radius,
+                                                local_map_size=48.0, max_speed=3.0, max_cycles=5, obs_map_size=8)
+        sim = CoverageSim(config)
+        sim.reset(seeds=[3])
+        for _ in range(3):
+            sim.step(np.random.default_rng(1).normal(size=(1, 6, 2)))
+        relative, absolute = GNNPolicy(model, edge_radius=40.0), GNNPolicy(model)
+        halved = copy_with_edge_scale(model, 0.025 * 40.0 / radius)
+        for policy in (relative, absolute, halved):
+            policy.reset_batch(sim)
+        actions[radius] = relative.act_batch(sim)
+        np.testing.assert_array_equal(actions[radius], halved.act_batch(sim))
+        if radius == 40.0:  # at the training radius the relative weights are the model's own
+            np.testing.assert_array_equal(actions[radius], absolute.act_batch(sim))
+        else:
+            assert not np.array_equal(actions[radius], absolute.act_batch(sim))
+    with pytest.raises(ValueError, match="edge_radius"):
+        GNNPolicy(model, edge_radius=0.0)
+    infinite = CoverageSim(CoverageConfig())
+    infinite.reset(seeds=[0])
+    with pytest.raises(ValueError, match="relative to the communication range"):
+        GNNPolicy(CoverageGNN(GNNConfig()), edge_radius=40.0).reset_batch(infinite)
+
+
+def copy_with_edge_scale(model, edge_scale):
+    """A GNNPolicy of a copy of `model` whose C is `edge_scale`."""
+    import copy
+
+    clone = copy.deepcopy(model)
+    clone.config = clone.config.replace(edge_scale=edge_scale)
+    return GNNPolicy(clone)

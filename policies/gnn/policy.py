@@ -55,17 +55,28 @@ class GNNPolicy:
     governs every call and overrides the model's own flag; None adopts ``model.communication``.
     After `from_checkpoint`/`pretrained`, `metadata` holds the checkpoint's metadata.
 
+    `edge_radius` (default None) makes the edge weights relative to the communication range: on
+    an env whose ``comm_radius`` is R the policy uses C · edge_radius / R in place of the model's C
+    (``config.edge_scale``), so S_ij = C · edge_radius · d_ij / R, as it was at training on
+    R = edge_radius. A checkpoint's ``metadata["edge_radius"]`` is adopted as the gain is.
+    Without it a model trained on one radius sees edge weights and neighbour counts grow together
+    on a larger one.
+
     The network runs in float64, graph by graph (``per_graph=True``), on a float64 copy of the
     model's weights that the policy makes at its first action and remakes whenever a parameter of
     `model` has changed since (e.g. a training step): a state gets the same actions in `act` and
     `act_batch`, whatever the batch size and torch's thread count (see the module doc).
     """
 
-    def __init__(self, model: CoverageGNN, communication: bool | None = True, action_gain: float = 1.0) -> None:
+    def __init__(self, model: CoverageGNN, communication: bool | None = True, action_gain: float = 1.0,
+                 edge_radius: float | None = None) -> None:
         if not isinstance(model, CoverageGNN):
             raise ValueError(f"model must be a CoverageGNN, got {type(model).__name__}")
-        if not (is_real(action_gain) and math.isfinite(action_gain) and action_gain > 0):
-            raise ValueError(f"action_gain={action_gain!r}: must be a finite number > 0")
+        for name, value in (("action_gain", action_gain), ("edge_radius", 1.0 if edge_radius is None else edge_radius)):
+            if not (is_real(value) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value!r}: must be a finite number > 0")
+        self.edge_radius = None if edge_radius is None else float(edge_radius)
+        self.edge_scale = model.config.edge_scale  # C, until reset tells the communication range
         self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
         self.action_gain = float(action_gain)
@@ -85,7 +96,7 @@ class GNNPolicy:
         None adopts the checkpoint's ``metadata["action_gain"]`` (1 where it has none)."""
         model, metadata = checkpoint.load_checkpoint(path, expected_config=expected_config, map_location=map_location)
         gain = metadata.get("action_gain", 1.0) if action_gain is None else action_gain
-        policy = cls(model, communication=communication, action_gain=gain)
+        policy = cls(model, communication=communication, action_gain=gain, edge_radius=metadata.get("edge_radius"))
         policy.metadata = metadata
         return policy
 
@@ -117,11 +128,26 @@ class GNNPolicy:
         A model with area offsets also keeps `env`, to ask it for them at every step."""
         self.agents = list(env.possible_agents)
         self.max_speed = _max_speed_of(env)
+        self._set_edge_scale(_config_of(env))
         self._env = env if self.model.config.area_offsets else None
 
     def reset_batch(self, sim: Any) -> None:
-        """Remember the speed limit of the robots of `sim` (a `CoverageSim`)."""
+        """Remember the speed limit of the robots of `sim` (a `CoverageSim`) and its
+        communication range (for `edge_radius`)."""
         self.max_speed = float(sim.config.max_speed)
+        self._set_edge_scale(sim.config)
+
+    def _set_edge_scale(self, config: Any) -> None:
+        """C for an env of `config`: the model's, scaled by edge_radius / comm_radius when
+        `edge_radius` is set."""
+        self.edge_scale = self.model.config.edge_scale
+        if self.edge_radius is None:
+            return
+        radius = getattr(config, "comm_radius", math.inf)
+        if not math.isfinite(radius):
+            raise ValueError(f"this GNN's edge weights are relative to the communication range (edge_radius="
+                             f"{self.edge_radius}), but the env's comm_radius is {radius}")
+        self.edge_scale = self.model.config.edge_scale * self.edge_radius / radius
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, np.ndarray]:
         agents = list(observations)
@@ -149,7 +175,7 @@ class GNNPolicy:
             keep = [k for k, name in enumerate(names) if name in observations]  # messages only from live robots
             neighbours[i] = [index[names[k]] for k in keep]
             displacements[i] = disp[keep]
-        shift = shift_operator_from_neighbours(neighbours, displacements, self.model.config.edge_scale, torch.float64)
+        shift = shift_operator_from_neighbours(neighbours, displacements, self.edge_scale, torch.float64)
         maps = None
         if self.model.config.takes_maps:
             if not all(isinstance(observations[a], Mapping) and "maps" in observations[a] for a in agents):
@@ -184,7 +210,7 @@ class GNNPolicy:
                              else "this GNN has no perception: it takes no maps")
         features = torch.as_tensor(features)
         unbatched = features.dim() == 2
-        shift = shift_operator(adjacency, positions, self.model.config.edge_scale, torch.float64)
+        shift = shift_operator(adjacency, positions, self.edge_scale, torch.float64)
         if unbatched:
             features, shift = features[None], shift[None]
             maps = None if maps is None else np.asarray(maps)[None]
@@ -214,10 +240,16 @@ class GNNPolicy:
         return self._float64[1]
 
 
-def _max_speed_of(env: Any) -> float:
-    """The robots' speed limit: ``env.config.max_speed`` (through wrappers), else inf."""
+def _config_of(env: Any) -> Any:
+    """``env.config`` (through wrappers), else None."""
     for candidate in (env, getattr(env, "unwrapped", None)):
         config = getattr(candidate, "config", None)
         if config is not None and hasattr(config, "max_speed"):
-            return float(config.max_speed)
-    return math.inf
+            return config
+    return None
+
+
+def _max_speed_of(env: Any) -> float:
+    """The robots' speed limit: ``env.config.max_speed`` (through wrappers), else inf."""
+    config = _config_of(env)
+    return math.inf if config is None else float(config.max_speed)
