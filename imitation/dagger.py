@@ -114,8 +114,8 @@ def dagger(
 
 class _Aggregate:
     """DAgger's growing data set, allocated once for the base data and every round's episodes, so
-    that adding a round copies only that round (data with maps is large); `add` returns the
-    episodes so far as views (`first`)."""
+    that adding a round copies only that round (data with maps is large); `first` gives the
+    episodes so far as views."""
 
     def __init__(self, base: dict[str, np.ndarray], extra_episodes: int) -> None:
         self.count = len(base["seeds"])
