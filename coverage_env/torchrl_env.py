@@ -81,18 +81,12 @@ class CoverageTorchRLEnv(EnvBase):
 
     def __init__(self, config: CoverageConfig | None = None, num_envs: int = 1, area_offsets: bool = True,
                  device: Any = "cpu", **fields: Any) -> None:
-        if config is None:
-            config = CoverageConfig.from_kwargs(**fields)
-        elif fields:
-            config = config.replace(**fields)
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r}: must be an integer >= 1")
-        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]), allow_done_after_reset=False)
-        self.config = config
-        self.num_envs = int(num_envs)
-        self.n_robots = config.n_robots
+        sim = CoverageSim(config, n_envs=num_envs, **fields)  # builds and checks the config and B
+        super().__init__(device=device, batch_size=torch.Size([sim.n_envs]), allow_done_after_reset=False)
+        self.sim, self.config = sim, sim.config
+        self.num_envs = sim.n_envs
+        self.n_robots = sim.config.n_robots
         self.with_area_offsets = bool(area_offsets)
-        self.sim = CoverageSim(config, n_envs=self.num_envs)
         x0, y0, x1, y1 = self.sim.domain.bounds
         self.position_scale = float(max(x1 - x0, y1 - y0))
         self._next_seeds: list[int | None] = [None] * self.num_envs
