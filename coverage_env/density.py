@@ -46,10 +46,9 @@ class GaussianMixture:
         uniform over the domain, σ uniform in `sigma_range`, each feature's scale (its "peak")
         uniform in `peak_range`. `weights` holds the scales divided by their sum (the raster is
         normalized anyway, so only their ratios matter)."""
-        means = domain.sample(rng, n_peaks)
-        sigmas = rng.uniform(sigma_range[0], sigma_range[1], size=n_peaks)
+        features = cls.random(domain, n_peaks, sigma_range, rng)
         peaks = rng.uniform(peak_range[0], peak_range[1], size=n_peaks)
-        return cls(means, sigmas, peaks / peaks.sum())
+        return cls(features.means, features.sigmas, peaks / peaks.sum())
 
     def rasterize_integrated(self, domain: Domain, truncation: float) -> np.ndarray:
         """The normalized raster (nx, ny) of CoverageControl's ``WorldIDF::GenerateMapCPU``: each

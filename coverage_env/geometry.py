@@ -734,12 +734,12 @@ def explored_moments(
     own: bool,
     comm_radius: float = np.inf,
     window_pixels: int = 0,
-    slots: np.ndarray | None = None,
-    peaks: np.ndarray | None = None,
+    *,
+    peaks: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mass and centroid of every robot's Voronoi cell on an explored map.
 
-    The map of robot i in env b is φ (the row tables `tables[slots[b]]`) on its explored set and
+    The map of robot i in env b is φ (the row tables `tables[b]`, or `tables[0]` for all) on its explored set and
     ``unknown[b]`` elsewhere. With `own` robot i uses set i of ``intervals[b]`` (its own map),
     otherwise set 0 (one map for all, e.g. the union of the robots' maps).
 
@@ -751,16 +751,14 @@ def explored_moments(
     `ZERO_MASS_FRACTION` of the largest pixel mass of φ gets the mean of its polygon's vertices,
     as CoverageControl's ``ComputeFinalCentroid``; an empty cell, the robot's position.
 
-    `peaks`: the largest φ of each raster (S,), if the caller keeps it (computed otherwise).
+    `peaks`: the largest φ of each raster, indexed as `tables` (`CoverageSim.peak_density`).
 
     Returns mass (B, N), in φ's units (∫ over the cell of the map), and centroid (B, N, 2).
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     batch, n = positions.shape[:2]
-    slots = _raster_slots(slots, batch, tables.shape[0])
+    slots = _raster_slots(None, batch, tables.shape[0])
     out = np.zeros((batch, n, 6))
-    if peaks is None:
-        peaks = tables[:, :, :-1, 3].reshape(tables.shape[0], -1).max(axis=-1)
     threshold = ZERO_MASS_FRACTION * np.asarray(peaks, dtype=np.float64) * resolution**2
     arguments = (positions, slots, tables, intervals, counts, np.asarray(unknown, dtype=np.float64), float(origin[0]),
                  float(origin[1]), float(resolution), bool(own), float(comm_radius), int(window_pixels),

@@ -116,6 +116,7 @@ class CoverageSim:
         self.sensor_reach = config.sensor_size / 2.0 if self.square else config.sensing_radius
         self.map_moments: tuple[np.ndarray, np.ndarray] | None = None
         self._everything: tuple[np.ndarray, np.ndarray] | None = None
+        self.peak_density = np.zeros(b)  # the largest φ of each env's raster
         if config.memory:
             self.sensor_pixels = int(round(config.sensor_size / config.resolution))
             self.local_pixels = 0 if config.local_map_size is None else int(round(config.local_map_size / config.resolution))
@@ -125,7 +126,6 @@ class CoverageSim:
             self.union_explored = np.zeros((b, 1, nx, 4, 2), dtype=run_dtype)
             self.union_counts = np.zeros((b, 1, nx), dtype=np.int16)
             self.unknown_value = np.zeros(b)
-            self.peak_density = np.zeros(b)
             if config.unknown_importance > 0:
                 # a map's mass can exceed 1 by the unknown value over the whole domain
                 self._feature_bounds[1][2] = np.float32(1.0 + config.unknown_importance * self.domain.area / config.resolution**2)
@@ -176,10 +176,10 @@ class CoverageSim:
                 self.positions[b] = self._clustered_start(rng)
             self.steps[b] = 0
         self.started[indices] = True
+        self.peak_density[indices] = self.density[indices].reshape(len(indices), -1).max(-1)
         if self.config.memory:
             self.explored_counts[indices] = 0
             self.union_counts[indices] = 0
-            self.peak_density[indices] = self.density[indices].reshape(len(indices), -1).max(-1)
             self.unknown_value[indices] = self.config.unknown_importance * self.peak_density[indices]
             self._explore(indices)
         self._update(indices)
@@ -416,13 +416,12 @@ class CoverageSim:
         vertices, where `moments.centroid_full` keeps the robot's position): the ClairvoyantCVT
         goal. Needs no memory."""
         nx, ny = self.domain.shape
-        if self._everything is None or self._everything[0].shape[0] != self.n_envs:
+        if self._everything is None:
             runs = np.zeros((self.n_envs, 1, nx, 1, 2), dtype=np.int32)
             runs[..., 0, 1] = ny
             self._everything = (runs, np.ones((self.n_envs, 1, nx), dtype=np.int16))
-        peaks = self.density.reshape(self.n_envs, -1).max(-1)
         return explored_moments(self.positions, self.tables, *self._everything, np.zeros(self.n_envs),
-                                self.domain.origin, self.domain.resolution, False, peaks=peaks)
+                                self.domain.origin, self.domain.resolution, False, peaks=self.peak_density)
 
     def explored_mask(self, env_index: int = 0, robot: int | None = None) -> np.ndarray:
         """(nx, ny) bool: the pixels robot `robot` has sensed (None: the union of the team's)."""

@@ -62,7 +62,7 @@ class Symmetry:
         if flips:
             maps = maps.flip(flips)
         vector = list(MAP_VECTOR_CHANNELS)
-        out = maps.clone()
+        out = maps if flips else maps.clone()  # flip() made a new tensor; a transpose alone is a view
         out[..., vector, :, :] = self.vectors(maps[..., vector, :, :].movedim(-3, -1)).movedim(-1, -3)
         return out
 

@@ -318,6 +318,9 @@ def read_manifest(folder: Path | str) -> dict:
         CoverageConfig.from_json(manifest["config"])
     except (ValueError, TypeError) as error:
         raise DatasetError(f"{path}: field config is not a valid CoverageConfig: {error}") from None
+    every = manifest.get("sample_every", 1)
+    if not (is_int(every) and every >= 1):
+        raise DatasetError(f"{path}: field sample_every is {every!r}, expected an integer >= 1")
     for index, entry in manifest["shards"].items():
         _check_shard_entry(path, index, entry)
     return manifest
@@ -434,8 +437,6 @@ def _read_shard(folder: Path, entry: dict, config: CoverageConfig, sample_every:
     if sha256_file(shard) != entry["sha256"]:
         raise DatasetError(f"{shard} is damaged: its sha256 does not match the manifest; "
                            "delete it and rerun generation")
-    if not (is_int(sample_every) and sample_every >= 1):
-        raise DatasetError(f"{folder / MANIFEST}: field sample_every is {sample_every!r}, expected an integer >= 1")
     e, t, n = entry["episodes"], len(range(0, config.max_cycles, sample_every)), config.n_robots
     expected = {"features": ((e, t, n, 3), np.float32), "adjacency": ((e, t, n, n), np.bool_),
                 "positions": ((e, t, n, 2), np.float32), "actions": ((e, t, n, 2), np.float32),

@@ -333,7 +333,8 @@ def train_ppo(
             done = max(done, (time.perf_counter() - started) / budget_s)
         return min(done, 1.0)
 
-    while fraction_done() < 1.0:
+    last = fraction_done() >= 1.0
+    while not last:
         it = state["iteration"]
         frac = fraction_done()
         for opt, lr in ((actor_opt, config.lr), (critic_opt, config.critic_lr)):

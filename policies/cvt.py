@@ -69,9 +69,7 @@ class _CVT:
                              "(e.g. CoverageConfig.coveragecontrol())")
 
     def reset(self, env: Any) -> None:
-        sim = _sim_of(env)
-        self._check(sim)
-        self.max_speed = sim.config.max_speed
+        self.reset_batch(_sim_of(env))
         self._env = env
 
     def act(self, observations: dict[str, Any], infos: dict[str, dict]) -> dict[str, np.ndarray]:

@@ -28,6 +28,7 @@ from coverage_env.env import CoverageEnv
 from coverage_env.geometry import cell_moments
 from coverage_env.sim import CoverageSim
 from policies import CentralizedCVT, ClairvoyantCVT, DecentralizedCVT, Policy
+from policies.cvt import cvt_actions
 from reference import row_intervals
 
 CC_ID = "coverage_env/CoverageControl-v0"
@@ -363,6 +364,9 @@ def test_cvt_goals_are_the_documented_centroids():
     _, goal = sim.true_map_moments()
     heavy = sim.moments.mass_full > 1e-9
     np.testing.assert_allclose(goal[heavy], sim.moments.centroid_full[heavy], rtol=1e-9)
+    clairvoyant = ClairvoyantCVT()
+    clairvoyant.reset_batch(sim)
+    np.testing.assert_array_equal(clairvoyant.act_batch(sim), cvt_actions(goal - sim.positions, sim.config.max_speed))
     # Centralized = decentralized when every robot knows every other and the union is each map: a
     # sensor as large as the world makes every robot's explored map the whole world at once
     seeing = CoverageSim(small_cc(comm_radius=INF, local_map_size=None, sensor_size=256.0))
@@ -372,6 +376,10 @@ def test_cvt_goals_are_the_documented_centroids():
     for i in range(6):
         assert np.array_equal(seeing.explored_mask(0, i), seeing.explored_mask(0))
         np.testing.assert_allclose(own[0, i], everything[0, i], rtol=1e-9)
+    decentralized, centralized = DecentralizedCVT(), CentralizedCVT()
+    for policy in (decentralized, centralized):
+        policy.reset_batch(seeing)
+    np.testing.assert_allclose(decentralized.act_batch(seeing), centralized.act_batch(seeing), atol=1e-4)
     with pytest.raises(ValueError, match="memory"):
         DecentralizedCVT().reset_batch(CoverageSim(CoverageConfig()))
 
@@ -468,8 +476,11 @@ def test_coveragecontrol_benchmark_writes_a_checksummed_test_set_and_its_tables(
                               "--no-progress"])
     results = coveragecontrol.run(args)
     summary = results["summary"]
-    assert summary["ClairvoyantCVT"]["horizon_ratio_mean"] == 1.0
     assert set(summary) == {"ClairvoyantCVT", "CentralizedCVT", "DecentralizedCVT"}
+    clairvoyant, decentralized = (np.array(results["costs"][name]) for name in ("ClairvoyantCVT", "DecentralizedCVT"))
+    row = summary["DecentralizedCVT"]
+    assert row["horizon_ratio_mean"] == pytest.approx((decentralized.mean(1) / clairvoyant.mean(1)).mean())
+    assert row["final_ratio_mean"] == pytest.approx((decentralized[:, -1] / clairvoyant[:, -1]).mean())
     for name in ("results.json", "results.md", "normalized_cost.csv", "summary.csv", "normalized_cost.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
     costs = np.array(json.loads((tmp_path / "out" / "results.json").read_text())["costs"]["DecentralizedCVT"])
@@ -482,4 +493,11 @@ def test_coveragecontrol_benchmark_writes_a_checksummed_test_set_and_its_tables(
     manifest["worlds_sha256"] = "0" * 64
     manifest_path.write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="sha256"):
+        coveragecontrol.run(args)
+    # a world whose regenerated raster is not the manifest's is refused too
+    manifest = json.loads(manifest_path.read_text())
+    manifest["worlds_sha256"] = coveragecontrol.sha256_file(tmp_path / "out" / "test_set" / "worlds.npz")
+    manifest["raster_sha256"][0] = "0" * 64
+    manifest_path.write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="does not regenerate"):
         coveragecontrol.run(args)

@@ -11,6 +11,7 @@ import shutil
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import numpy as np
 import pytest
 import torch
 
@@ -70,7 +71,10 @@ def test_a_model_runs_beside_the_baselines_under_its_checkpoints_label(evaluated
     assert results["models"]["tiny-gnn"]["weights_sha256"] == GNNPolicy.from_checkpoint(model).metadata["weights_sha256"]
     row = results["summary"]["tiny-gnn"]
     assert row["horizon_ratio_mean"] > 0 and row["over_decentralized_mean"] > 0 and row["published_horizon_ratio"] is None
-    assert results["summary"]["DecentralizedCVT"]["over_decentralized_mean"] == 1.0
+    clairvoyant, decentralized, model_costs = (np.array(results["costs"][name])
+                                               for name in ("ClairvoyantCVT", "DecentralizedCVT", "tiny-gnn"))
+    assert row["over_decentralized_mean"] == pytest.approx((model_costs.mean(1) / decentralized.mean(1)).mean())
+    assert row["horizon_ratio_mean"] == pytest.approx((model_costs.mean(1) / clairvoyant.mean(1)).mean())
     markdown = (out / "results.md").read_text()
     assert markdown.startswith("# Controllers on") and "| tiny-gnn |" in markdown and f"`{model}`" in markdown
     assert "tiny-gnn_over_clairvoyant_mean" in (out / "normalized_cost.csv").read_text()

@@ -127,8 +127,9 @@ class GNNPolicy:
         """Remember `env`'s agent order and the robots' speed limit; nothing privileged is read.
         A model with area offsets also keeps `env`, to ask it for them at every step."""
         self.agents = list(env.possible_agents)
-        self.max_speed = _max_speed_of(env)
-        self._set_edge_scale(_config_of(env))
+        config = _config_of(env)
+        self.max_speed = math.inf if config is None else float(config.max_speed)
+        self._set_edge_scale(config)
         self._env = env if self.model.config.area_offsets else None
 
     def reset_batch(self, sim: Any) -> None:
@@ -248,8 +249,3 @@ def _config_of(env: Any) -> Any:
             return config
     return None
 
-
-def _max_speed_of(env: Any) -> float:
-    """The robots' speed limit: ``env.config.max_speed`` (through wrappers), else inf."""
-    config = _config_of(env)
-    return math.inf if config is None else float(config.max_speed)
