@@ -143,29 +143,40 @@ def one_line_errors(*errors: type[BaseException]) -> Iterator[None]:
 
 
 def add_dataclass_arguments(parser: Any, cls: type, names: Sequence[str] | None = None,
-                            title: str | None = None, defaults: Mapping[str, Any] | None = None) -> None:
+                            title: str | None = None, defaults: Mapping[str, Any] | None = None) -> Any:
     """Add an option ``--field-name`` for each field of dataclass `cls` (`names`: a subset), so
     that a default and its documentation are written once, in the dataclass. Its help is the
     field's docstring and the default `defaults` gives or else the dataclass's; the option's value
     is parsed by the field's annotated type (int, float with ``inf``, str, bool as
     ``--name/--no-name``, tuple of floats) and checked by the dataclass's own validation of that
     field (a value it refuses is argparse's one-line error), and left None when not given, so that
-    `dataclass_from_arguments` builds the dataclass with its own defaults."""
+    `dataclass_from_arguments` builds the dataclass with its own defaults. Returns the argument
+    group the options are in.
+
+    A field's ``metadata`` may refine its option (all keys optional): ``"aliases"``, more option
+    strings (e.g. an older spelling, ``("--clip",)``); ``"type"``, an argparse type that parses
+    the value instead of the annotation's (e.g. `positive_int`; the dataclass's check still
+    follows); ``"choices"``, the values argparse accepts (then the check at parsing)."""
     group = parser.add_argument_group(title or f"{cls.__name__} fields")
     docs = field_docstrings(cls)
     defaults = dict(defaults or {})
     for field in _cli_fields(cls, names):
         default = defaults.get(field.name, field.default)
         help_text = f"{' '.join(docs.get(field.name, '').split())} (default: {default!r})".replace("%", "%%")
-        option = "--" + field.name.replace("_", "-")
+        options = ["--" + field.name.replace("_", "-"), *field.metadata.get("aliases", ())]
         kind = _annotation(field)
         if kind == "bool":
-            group.add_argument(option, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+            group.add_argument(*options, dest=field.name, action=argparse.BooleanOptionalAction, default=None,
+                               help=help_text)
         elif kind == "pair":
-            group.add_argument(option, type=_any_float, nargs=2, default=None, metavar=("LOW", "HIGH"), help=help_text)
+            group.add_argument(*options, dest=field.name, type=field.metadata.get("type", _any_float), nargs=2,
+                               default=None, metavar=("LOW", "HIGH"), help=help_text)
         else:
-            parse = {"int": _any_int, "float": _any_float, "str": str}[kind]
-            group.add_argument(option, type=_checked_by(cls, field.name, parse), default=None, help=help_text)
+            parse = field.metadata.get("type") or {"int": _any_int, "float": _any_float, "str": str}[kind]
+            choices = field.metadata.get("choices")
+            group.add_argument(*options, dest=field.name, type=parse if choices else _checked_by(cls, field.name, parse),
+                               default=None, choices=choices, help=help_text)
+    return group
 
 
 def dataclass_from_arguments(cls: type, args: argparse.Namespace, names: Sequence[str] | None = None,
@@ -230,10 +241,13 @@ def _checked_by(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[
         except ValueError as error:
             # Only the field's own rule is checked here: a rule that names another field ties the
             # two, and is checked when `dataclass_from_arguments` builds the whole dataclass.
+            # The message is "Cls.name=value: reason", or "Cls: reason" naming the field (as
+            # RLConfig's "RLConfig: invalid name=value").
             field, _, reason = str(error).partition(": ")
             others = [other for other in _field_names(cls) if other != name]
-            if field.startswith(f"{cls.__name__}.{name}=") and not any(re.search(rf"\b{other}\b", reason)
-                                                                     for other in others):
+            own = (field.startswith(f"{cls.__name__}.{name}=")
+                   or (field == cls.__name__ and re.search(rf"\b{name}\b", reason) is not None))
+            if own and not any(re.search(rf"\b{other}\b", reason) for other in others):
                 raise argparse.ArgumentTypeError(str(error)) from None
         return value
 

@@ -1,5 +1,5 @@
-"""`python -m imitation {generate,train,dagger,gain}`: expert data, behaviour cloning, DAgger, and
-the choice of a trained model's action gain.
+"""`python -m imitation {generate,train,dagger,gain,rl}`: expert data, behaviour cloning, DAgger,
+the choice of a trained model's action gain, and PPO (docs/rl.md).
 
 Examples::
 
@@ -31,6 +31,7 @@ Every run that writes holds the writer lock (`imitation.dataset.writer_lock`) of
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 import sys
 from contextlib import ExitStack, nullcontext
@@ -41,6 +42,7 @@ from coverage_env.cli import (
     dataclass_from_arguments,
     existing_file,
     existing_folder,
+    field_docstrings,
     fraction,
     nonnegative_int,
     one_line_errors,
@@ -52,10 +54,11 @@ from coverage_env.cli import (
 from coverage_env.config import CoverageConfig
 from coverage_env.coveragecontrol import coveragecontrol_fields
 from coverage_env.files import FolderInUse, writer_lock
-from coverage_env.seeds import DAGGER, RL_TRAINING, TRAINING, VALIDATION
+from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
 from imitation.dagger import dagger
 from imitation.dataset import EXPERTS, generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
+from imitation.rl import RLConfig
 from imitation.train import TrainConfig, TrainingDiverged, checkpoint_metadata, train_bc
 from policies.expert import N_RUNS
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
@@ -255,59 +258,72 @@ def _sweep_gains(args: argparse.Namespace, command: str) -> None:
         print(f"stored action_gain={best:g} in {args.checkpoint}")
 
 
-def _rl_arguments(rl: argparse.ArgumentParser) -> None:
-    """`python -m imitation rl` (see `imitation.rl` and docs/rl.md)."""
-    from coverage_env.cli import nonnegative_float
+#: How `python -m imitation rl --help` groups RLConfig's options (a field none of them names goes
+#: to a group "other"; `validation_seeds`, two options, goes to the last).
+RL_GROUPS = (
+    ("budget and batches", ("num_envs", "iterations", "minutes", "epochs", "minibatch", "actor_full_batch")),
+    ("PPO", ("lr", "critic_lr", "gamma", "lmbda", "clip_epsilon", "entropy_coef", "critic_coef", "max_grad_norm",
+             "init_std", "reward_mode", "reward_scale", "critic_hidden", "critic_warmup", "bc_coef", "bc_decay")),
+    ("seeds, validation, state file, threads", ("first_seed", "eval_every", "seed", "state_every", "threads")),
+)
 
+
+def _rl_arguments(rl: argparse.ArgumentParser) -> None:
+    """`python -m imitation rl` (see `imitation.rl` and docs/rl.md): RLConfig's fields as options
+    (`coverage_env.cli.add_dataclass_arguments`, defaults and help from RLConfig), in the groups of
+    `RL_GROUPS`; `validation_seeds` as two options; and the run's own options."""
     rl.add_argument("--init", type=existing_file, default=None,
                     help="checkpoint to fine-tune (default: a new GNN, MAPPO from scratch)")
     rl.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
     rl.add_argument("--gain", type=positive_float, default=None,
                     help="action gain folded into the initial network (default: the checkpoint's action_gain)")
-    rl.add_argument("--k-hops", type=nonnegative_int, default=2, help="from scratch: K")
-    rl.add_argument("--area-offsets", action="store_true", help="from scratch: also feed p - g")
-    rl.add_argument("--max-cycles", type=positive_int, default=None,
-                    help="from scratch: episode length T (default the paper's 64; a fine-tuned model keeps its env config)")
-    group = rl.add_argument_group("PPO")
-    group.add_argument("--num-envs", type=positive_int, default=256, help="episodes per iteration")
-    group.add_argument("--iterations", type=positive_int, default=1000)
-    group.add_argument("--minutes", type=positive_float, default=None, help="wall-clock budget (ends the run)")
-    group.add_argument("--epochs", type=positive_int, default=4)
-    group.add_argument("--minibatch", type=positive_int, default=2048, help="env steps per minibatch")
-    group.add_argument("--actor-full-batch", action="store_true",
-                       help="one actor step per epoch on the whole batch's gradient (the critic steps per minibatch)")
-    group.add_argument("--lr", type=positive_float, default=3e-4, help="actor learning rate (linear decay)")
-    group.add_argument("--critic-lr", type=positive_float, default=1e-3)
-    group.add_argument("--gamma", type=fraction, default=1.0)
-    group.add_argument("--lmbda", type=fraction, default=0.95)
-    group.add_argument("--clip", type=positive_float, default=0.2)
-    group.add_argument("--entropy", type=nonnegative_float, default=1e-3)
-    group.add_argument("--init-std", type=positive_float, default=0.5)
-    group.add_argument("--reward-mode", choices=("delta", "coverage"), default="delta")
-    group.add_argument("--reward-scale", type=positive_float, default=0.1)
-    group.add_argument("--critic-warmup", type=nonnegative_int, default=0, help="iterations updating the critic only")
-    group.add_argument("--bc-coef", type=nonnegative_float, default=0.0,
-                       help="weight of ||mean - initial mean||^2, decayed to 0 over --bc-decay of the budget")
-    group.add_argument("--bc-decay", type=fraction, default=0.5)
-    group.add_argument("--first-seed", type=nonnegative_int, default=RL_TRAINING.first,
-                       help="seed of the first training episode")
-    group.add_argument("--validation-first-seed", type=nonnegative_int, default=VALIDATION.first)
-    group.add_argument("--validation-episodes", type=positive_int, default=256)
-    group.add_argument("--eval-every", type=positive_int, default=5)
-    group.add_argument("--expert-level", action="store_true", help="also draw the expert's level (runs it once)")
-    group.add_argument("--seed", type=nonnegative_int, default=0)
-    group.add_argument("--threads", type=positive_int, default=None)
-    group.add_argument("--log", type=output_file(".csv"), default=None, help="CSV log of every iteration")
-    group.add_argument("--tensorboard", type=output_folder, default=None, help="TensorBoard log folder (optional)")
-    group.add_argument("--curve", type=output_file(".png"), default=None, help="learning curve PNG")
-    group.add_argument("--resume", action="store_true", help="continue from the state file if there is one")
+    rl.add_argument("--resume", action="store_true", help="continue from the state file (<out>.state.pt) if there is one")
+    add_dataclass_arguments(rl, GNNConfig, names=["k_hops", "area_offsets"],
+                            title="from scratch (without --init): the new GNN (GNNConfig fields)")
+    add_dataclass_arguments(rl, CoverageConfig, names=["max_cycles"],
+                            title="from scratch (without --init): the env (CoverageConfig fields; a fine-tuned model "
+                                  "keeps its env config)")
+    fields = [field.name for field in dataclasses.fields(RLConfig)]
+    grouped = {name for _, names in RL_GROUPS for name in names}
+    rest = [name for name in fields if name not in grouped]
+    groups = {title: add_dataclass_arguments(rl, RLConfig, names=names, title=f"{title} (RLConfig fields)")
+              for title, names in (*RL_GROUPS, ("other", rest)) if names}
+    first, count = RLConfig().validation_seeds
+    doc = " ".join(field_docstrings(RLConfig)["validation_seeds"].split())
+    validation = groups[RL_GROUPS[-1][0]]
+    validation.add_argument("--validation-first-seed", type=nonnegative_int, default=None,
+                            help=f"first seed of validation_seeds: {doc} (default: {first})")
+    validation.add_argument("--validation-episodes", type=positive_int, default=None,
+                            help=f"count of validation_seeds (default: {count})")
+    validation.add_argument("--expert-level", action="store_true",
+                            help="also draw the expert's level on the validation set (runs it once)")
+    logs = rl.add_argument_group("logs")
+    logs.add_argument("--log", type=output_file(".csv"), default=None, help="CSV log of every iteration")
+    logs.add_argument("--tensorboard", type=output_folder, default=None, help="TensorBoard log folder (optional)")
+    logs.add_argument("--curve", type=output_file(".png"), default=None, help="learning curve PNG")
+
+
+def _rl_config(args: argparse.Namespace) -> RLConfig:
+    """The `RLConfig` of `python -m imitation rl`'s arguments: the values given, else RLConfig's
+    defaults. A value RLConfig refuses (a rule tying two fields) raises its `ValueError`."""
+    first, count = RLConfig().validation_seeds
+    validation_seeds = (first if args.validation_first_seed is None else args.validation_first_seed,
+                        count if args.validation_episodes is None else args.validation_episodes)
+    return dataclass_from_arguments(RLConfig, args, defaults={"validation_seeds": validation_seeds})
+
+
+def _rl_from_scratch(args: argparse.Namespace) -> tuple[GNNConfig, CoverageConfig]:
+    """The new GNN's architecture and the env config of `python -m imitation rl` without --init."""
+    return (dataclass_from_arguments(GNNConfig, args, names=["k_hops", "area_offsets"]),
+            dataclass_from_arguments(CoverageConfig, args, names=["max_cycles"]))
 
 
 def _run_rl(args: argparse.Namespace, command: str) -> None:
     """PPO, holding the writer lock of the checkpoint's folder; the state file is <out>.state.pt."""
-    from imitation.rl import RLConfig, rl_metadata, train_ppo
+    from imitation.rl import rl_metadata, train_ppo
     from policies.gnn import CoverageGNN
 
+    config = _rl_config(args)
     with writer_lock(args.out.parent):
         metadata = None
         if args.init is not None:
@@ -319,25 +335,17 @@ def _run_rl(args: argparse.Namespace, command: str) -> None:
         else:
             import torch
 
-            torch.manual_seed(args.seed)
-            model = CoverageGNN(GNNConfig(k_hops=args.k_hops, area_offsets=args.area_offsets))
-            env_config = CoverageConfig() if args.max_cycles is None else CoverageConfig(max_cycles=args.max_cycles)
+            architecture, env_config = _rl_from_scratch(args)
+            torch.manual_seed(config.seed)
+            model = CoverageGNN(architecture)
             gain = 1.0 if args.gain is None else args.gain
-        config = RLConfig(num_envs=args.num_envs, iterations=args.iterations, minutes=args.minutes, epochs=args.epochs,
-                          minibatch=args.minibatch, actor_full_batch=args.actor_full_batch, lr=args.lr, critic_lr=args.critic_lr, gamma=args.gamma,
-                          lmbda=args.lmbda, clip_epsilon=args.clip, entropy_coef=args.entropy, init_std=args.init_std,
-                          reward_mode=args.reward_mode, reward_scale=args.reward_scale,
-                          critic_warmup=args.critic_warmup, bc_coef=args.bc_coef, bc_decay=args.bc_decay,
-                          first_seed=args.first_seed,
-                          validation_seeds=(args.validation_first_seed, args.validation_episodes),
-                          eval_every=args.eval_every, seed=args.seed, threads=args.threads)
         levels = None
         if args.expert_level:
             from imitation.train import final_reward
             from policies import ExpertPolicy
 
-            seeds = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
-            levels = {"Expert": final_reward(ExpertPolicy(), env_config, seeds)}
+            first, count = config.validation_seeds
+            levels = {"Expert": final_reward(ExpertPolicy(), env_config, range(first, first + count))}
         result = train_ppo(model, env_config, config, initial_gain=gain, log_csv=args.log, tensorboard=args.tensorboard,
                            state_path=args.out.with_suffix(".state.pt"), resume=args.resume, curve_png=args.curve,
                            levels=levels)
