@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from benchmarks import coveragecontrol_speed
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, row_tables
 from coverage_env.domain import Domain
@@ -26,6 +27,9 @@ from policies import ExpertPolicy
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="repeats per figure (median reported)")
     parser.add_argument("--only", nargs="*", default=None, help="names of the figures to run (default all)")
+    parser.add_argument("--coveragecontrol-python", default=None, metavar="PYTHON",
+                        help="the Python of an environment with coverage-control==1.3.1: adds the figures "
+                             f"{', '.join(REFERENCE_FIGURES)} (benchmarks/coveragecontrol_speed.py)")
 
 
 def median_seconds(task: Callable[[], object], repeats: int) -> float:
@@ -329,14 +333,26 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
 }
 
 
+#: Figures measured beside CoverageControl itself; they need ``--coveragecontrol-python``.
+REFERENCE_FIGURES: dict[str, Callable[[int, str], tuple[float, str]]] = {
+    "coveragecontrol_vs_step": coveragecontrol_speed.full_step_ratio,
+    "coveragecontrol_vs_cells": coveragecontrol_speed.whole_cells_ratio,
+    "coveragecontrol_vs_expert": coveragecontrol_speed.expert_ratio,
+}
+
+
 def run(args: argparse.Namespace) -> dict[str, float]:
-    names = args.only or list(FIGURES)
-    unknown = sorted(set(names) - set(FIGURES))
+    python = args.coveragecontrol_python
+    available = {**FIGURES, **REFERENCE_FIGURES} if python else FIGURES
+    names = args.only or list(available)
+    unknown = sorted(set(names) - set(FIGURES) - set(REFERENCE_FIGURES))
     if unknown:
-        raise SystemExit(f"unknown figure(s) {unknown}; known: {sorted(FIGURES)}")
+        raise SystemExit(f"unknown figure(s) {unknown}; known: {sorted({**FIGURES, **REFERENCE_FIGURES})}")
+    if not python and set(names) & set(REFERENCE_FIGURES):
+        raise SystemExit(f"{sorted(set(names) & set(REFERENCE_FIGURES))} need --coveragecontrol-python")
     results = {}
     for name in names:
-        value, unit = FIGURES[name](args.repeats)
+        value, unit = FIGURES[name](args.repeats) if name in FIGURES else REFERENCE_FIGURES[name](args.repeats, python)
         results[name] = value
         print(f"{name:<18}{value:>14,.3f}  {unit}", flush=True)
     return results

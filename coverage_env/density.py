@@ -116,12 +116,38 @@ def normalize(raster: Any, domain: Domain) -> np.ndarray:
     return masked / total
 
 
+#: Pixel edges per block of the row tables (a power of two; `TABLE_BLOCK_SHIFT` its log2).
+TABLE_BLOCK_SHIFT = 4
+TABLE_BLOCK = 1 << TABLE_BLOCK_SHIFT
+
+
+def table_shape(nx: int, ny: int) -> tuple[int, int, int, int]:
+    """The shape (ny // TABLE_BLOCK + 1, nx, TABLE_BLOCK, 4) of the row tables of an nx × ny raster."""
+    return (ny // TABLE_BLOCK + 1, nx, TABLE_BLOCK, 4)
+
+
 def row_tables(phi: np.ndarray, domain: Domain) -> np.ndarray:
-    """(nx, ny + 1, 4) row tables: [..., j, p] for p < 3 is the integral along the row of y^p φ
-    from the row's start to pixel edge j; [..., j, 3] is φ on pixel j (0 past the last pixel).
-    The four values a look-up needs share one cache line."""
+    """Row prefix tables of φ, blocked along y: `table_shape(nx, ny)`.
+
+    Entry [j // TABLE_BLOCK, k, j % TABLE_BLOCK] is pixel edge j of raster row k: its columns
+    p < 3 hold the integral along the row of y^p φ from the row's start to edge j, column 3 holds
+    φ on pixel j (0 at edge ny). The entries past edge ny are NaN: they mark the raster's end and
+    are never read. Blocking keeps one edge's entries of neighbouring rows within a few hundred
+    bytes, so a cell's boundary, which moves little from one row to the next, reads memory that
+    neighbours what it read on the row before; the four values a look-up needs share a cache line.
+    """
     phi = np.ascontiguousarray(phi, dtype=np.float64)
-    return _fill_tables(phi, _pixel_moments(domain.origin[1], domain.resolution, phi.shape[1]))
+    tables = np.empty(table_shape(*phi.shape))
+    _fill_tables(phi, _pixel_moments(domain.origin[1], domain.resolution, phi.shape[1]), tables)
+    return tables
+
+
+def pixel_sums(phi: np.ndarray) -> np.ndarray:
+    """(nx + 1, ny + 1) summed-area table of φ: [k, j] is the sum of φ over the pixels [0, k) × [0, j),
+    so any rectangle of pixels sums in four look-ups (`geometry.local_maps`)."""
+    sums = np.zeros((phi.shape[0] + 1, phi.shape[1] + 1))
+    np.cumsum(np.cumsum(phi, axis=0), axis=1, out=sums[1:, 1:])
+    return sums
 
 
 @functools.lru_cache(maxsize=16)
@@ -135,13 +161,19 @@ def _pixel_moments(y0: float, h: float, ny: int) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _fill_tables(phi, moments):
+def _fill_tables(phi, moments, tables):
     nx, ny = phi.shape
-    tables = np.zeros((nx, ny + 1, 4))
+    tables[-1] = np.nan
     for k in range(nx):
-        for j in range(ny):
-            value = phi[k, j]
-            for p in range(3):
-                tables[k, j + 1, p] = tables[k, j, p] + value * moments[j, p]
-            tables[k, j, 3] = value
-    return tables
+        f0 = f1 = f2 = 0.0
+        for j in range(ny + 1):
+            block, slot = j >> TABLE_BLOCK_SHIFT, j & (TABLE_BLOCK - 1)
+            value = phi[k, j] if j < ny else 0.0
+            tables[block, k, slot, 0] = f0
+            tables[block, k, slot, 1] = f1
+            tables[block, k, slot, 2] = f2
+            tables[block, k, slot, 3] = value
+            if j < ny:
+                f0 = f0 + value * moments[j, 0]
+                f1 = f1 + value * moments[j, 1]
+                f2 = f2 + value * moments[j, 2]

@@ -51,6 +51,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from coverage_env.density import TABLE_BLOCK, TABLE_BLOCK_SHIFT
+
 # Per robot, the kernel writes these columns of its output row.
 _MASS, _CX, _CY, _MASS_FULL, _CX_FULL, _CY_FULL, _COST = range(7)
 _COLUMNS = 7
@@ -112,7 +114,7 @@ def cell_moments(
 
     Args:
         positions: (B, N, 2) robot positions (a (N, 2) array is treated as B = 1).
-        tables: (S, nx, ny + 1, 4) row tables of S density rasters (`density.row_tables`).
+        tables: (S, *density.table_shape(nx, ny)) row tables of S density rasters (`density.row_tables`).
         origin, resolution: the raster's lower-left corner and pixel side.
         sensing_radius: r of the disks for `mass` and `centroid` (math.inf for none).
         slots: (B,) which of the S rasters each configuration uses; default: raster b for
@@ -133,7 +135,7 @@ def cell_moments(
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
     arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
                  float(sensing_radius), bool(graph), out, adjacency, bool(square))
-    work = n_robots * tables.shape[1]
+    work = n_robots * tables.shape[2]
     if batch == 1 and work >= _LARGE_CONFIGURATION:
         _start_threads()
         _single_large(*arguments, numba.get_num_threads())
@@ -265,19 +267,35 @@ def _clip(xs, ys, tags, count, ax, ay, bound, tag, out_x, out_y, out_tags):
 
 
 @numba.njit(cache=True, inline="always")
-def _row_integrals(row, y, y0, h, inv_h):
-    """∫ from the row's start to y of φ, yφ, y²φ along one row of the tables."""
+def _entry(table, k, j, column):
+    """Column `column` of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
+    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1), column]
+
+
+@numba.njit(cache=True)
+def _raster_shape(table):
+    """(nx, ny) of the raster whose blocked row tables are `table` (its entries past edge ny are NaN)."""
+    last = table.shape[0] - 1
+    slot = 1
+    while slot < TABLE_BLOCK and not np.isnan(table[last, 0, slot, 3]):
+        slot += 1
+    return table.shape[1], last * TABLE_BLOCK + slot - 1
+
+
+@numba.njit(cache=True, inline="always")
+def _row_integrals(table, k, y, y0, h, inv_h, last):
+    """∫ from the row's start to y of φ, yφ, y²φ along raster row k (`last` = ny - 1)."""
     j = int((y - y0) * inv_h)
-    last = row.shape[0] - 2
     if j < 0:
         j = 0
     elif j > last:
         j = last
     edge = y0 + j * h
-    value = row[j, 3]
-    f0 = row[j, 0] + value * (y - edge)
-    f1 = row[j, 1] + value * (y * y - edge * edge) * 0.5
-    f2 = row[j, 2] + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
+    entry = table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1)]
+    value = entry[3]
+    f0 = entry[0] + value * (y - edge)
+    f1 = entry[1] + value * (y * y - edge * edge) * 0.5
+    f2 = entry[2] + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
     return f0, f1, f2
 
 
@@ -461,8 +479,8 @@ def _cell_workspace(n):
 @numba.njit(cache=True)
 def _raster_box(table, x0, y0, h):
     """(rows, (x0, y0, x1, y1)) of the raster whose row tables are `table`."""
-    nx = table.shape[0]
-    return nx, (x0, y0, x0 + nx * h, y0 + (table.shape[1] - 1) * h)
+    nx, ny = _raster_shape(table)
+    return nx, (x0, y0, x0 + nx * h, y0 + ny * h)
 
 
 @numba.njit(cache=True)
@@ -578,7 +596,8 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
     half side `radius`."""
     inv_h = 1.0 / h
     limited = radius < np.inf
-    last_edge = table.shape[1] - 1
+    last_edge = round((y1 - y0) * inv_h)
+    last = last_edge - 1
     row_variance = h * h / 12.0
     for i in range(p.shape[0]):
         px = p[i, 0]
@@ -590,10 +609,9 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
             low, high = _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper)
             if not low < high:
                 continue
-            row = table[k]
-            negligible = _NEGLIGIBLE * row[last_edge, 0]
-            a0, a1, a2 = _row_integrals(row, low, y0, h, inv_h)
-            b0, b1, b2 = _row_integrals(row, high, y0, h, inv_h)
+            negligible = _NEGLIGIBLE * _entry(table, k, last_edge, 0)
+            a0, a1, a2 = _row_integrals(table, k, low, y0, h, inv_h, last)
+            b0, b1, b2 = _row_integrals(table, k, high, y0, h, inv_h, last)
             m0 = b0 - a0
             if m0 <= negligible:
                 continue
@@ -609,8 +627,8 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
                 d_low = max(low, py - half)
                 d_high = min(high, py + half)
                 if d_low < d_high:
-                    c0, c1, _ = _row_integrals(row, d_low, y0, h, inv_h)
-                    e0, e1, _ = _row_integrals(row, d_high, y0, h, inv_h)
+                    c0, c1, _ = _row_integrals(table, k, d_low, y0, h, inv_h, last)
+                    e0, e1, _ = _row_integrals(table, k, d_high, y0, h, inv_h, last)
                     if e0 - c0 > negligible:
                         mass += e0 - c0
                         x_moment += xc * (e0 - c0)
@@ -856,8 +874,7 @@ def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, win
     explored map, into `out`; where the mass is below `light` (per unit row width) also the mean
     of the cell polygon's vertices and their count."""
     n = p.shape[0]
-    nx = table.shape[0]
-    ny = table.shape[1] - 1
+    nx, ny = _raster_shape(table)
     # The robots it knows of: itself and those within the communication range, in index order.
     sub = np.empty((n, 2))
     m = 0
@@ -898,7 +915,6 @@ def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, win
         if not low < high:
             continue
         row_index = k + ix0
-        row = table[row_index]
         # explored parts: φ from the tables; their area moments
         e0 = e1 = 0.0
         f0 = f1 = 0.0
@@ -906,8 +922,8 @@ def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, win
             c = max(low, y0 + runs[row_index, a, 0] * h)
             d = min(high, y0 + runs[row_index, a, 1] * h)
             if c < d:
-                c0, c1, _ = _row_integrals(row, c, y0, h, inv_h)
-                d0, d1, _ = _row_integrals(row, d, y0, h, inv_h)
+                c0, c1, _ = _row_integrals(table, row_index, c, y0, h, inv_h, ny - 1)
+                d0, d1, _ = _row_integrals(table, row_index, d, y0, h, inv_h, ny - 1)
                 f0 += d0 - c0
                 f1 += d1 - c1
                 e0 += d - c
@@ -958,37 +974,95 @@ def _polygon(i, p, x0, y0, x1, y1, owner):
     return count, xs, ys
 
 
-def local_maps(positions: np.ndarray, tables: np.ndarray, intervals: np.ndarray, counts: np.ndarray,
+def local_maps(positions: np.ndarray, sums: np.ndarray, intervals: np.ndarray, counts: np.ndarray,
                unknown: np.ndarray, scale: np.ndarray, origin: tuple[float, float], resolution: float, window: int,
-               pooled: int) -> tuple[np.ndarray, np.ndarray]:
-    """LPAC's local map and boundary channels (CoverageControl's ``GetRobotLocalMap`` and
-    ``GetRobotObstacleMap``) and the explored share, average-pooled.
+               pooled: int, comm_radius: float) -> np.ndarray:
+    """LPAC's perception input per robot, pooled to `pooled` x `pooled`: (B, N, 5, pooled, pooled)
+    float32 with the channels of `CoverageSim.map_observations`.
 
-    For robot i of env b: the `window`-pixel square around its nearest grid point (as
-    `window_bounds`) of its explored map (φ on set i of ``intervals[b]``, ``unknown[b]`` elsewhere,
-    0 outside the raster), times ``scale[b]``, pooled to `pooled` x `pooled` by averaging blocks of
-    (window / pooled)² pixels; the fraction of each block outside the raster (CoverageControl:
-    1 outside, 0 inside); and the fraction of each block the robot has explored. φ over a run of
-    pixels comes from the row tables' prefix sums.
+    For robot i of env b, in the `window`-pixel square around its nearest grid point (as
+    `window_bounds`): 0, its explored map (φ on set i of ``intervals[b]``, ``unknown[b]``
+    elsewhere, 0 outside the raster) times ``scale[b]``, averaged over blocks of (window /
+    pooled)² pixels (CoverageControl's ``GetRobotLocalMap``); 1 and 2, the robots within
+    `comm_radius`: at cell round(Δ · pooled / (2 R h) + pooled / 2 - h / 2) the sum of their Δx / R
+    and Δy / R (its ``GetCommunicationMaps``); 3, the fraction of each block outside the raster
+    (its ``GetRobotObstacleMap``: 1 outside, 0 inside); 4, the fraction of each block explored.
 
-    Returns three (B, N, pooled, pooled) float32 arrays: maps, boundary, explored.
+    φ over explored pixels comes from ``sums[b]`` (or ``sums[0]`` for all), the summed-area tables
+    of `density.pixel_sums`: consecutive raster rows of a row of blocks that hold the same explored
+    runs (the common case: windows are squares) are summed together, two look-ups per run and
+    block boundary.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     batch, n = positions.shape[:2]
-    maps = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
-    boundary = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
-    explored = np.zeros((batch, n, pooled, pooled), dtype=np.float32)
-    _local_maps(positions, tables, intervals, counts, np.asarray(unknown, dtype=np.float64),
+    maps = np.zeros((batch, n, 5, pooled, pooled), dtype=np.float32)
+    _local_maps(positions, sums, intervals, counts, np.asarray(unknown, dtype=np.float64),
                 np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
-                int(pooled), maps, boundary, explored)
-    return maps, boundary, explored
+                int(pooled), maps)
+    _neighbour_maps(positions, float(comm_radius), float(resolution), maps)
+    return maps
 
 
 @numba.njit(cache=True)
-def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, boundary,
-                explored_share):
-    nx = tables.shape[1]
-    ny = tables.shape[2] - 1
+def _neighbour_maps(positions, radius, h, maps):
+    """Channels 1 and 2 of `local_maps`."""
+    pooled = maps.shape[3]
+    for b in range(positions.shape[0]):
+        for i in range(positions.shape[1]):
+            for j in range(positions.shape[1]):
+                dx = positions[b, j, 0] - positions[b, i, 0]
+                dy = positions[b, j, 1] - positions[b, i, 1]
+                if j == i or not np.sqrt(dx * dx + dy * dy) < radius:
+                    continue
+                cx = min(max(int(np.rint(dx * pooled / (radius * h * 2.0) + (pooled / 2.0 - h / 2.0))), 0), pooled - 1)
+                cy = min(max(int(np.rint(dy * pooled / (radius * h * 2.0) + (pooled / 2.0 - h / 2.0))), 0), pooled - 1)
+                maps[b, i, 1, cx, cy] += np.float32(dx / radius)
+                maps[b, i, 2, cx, cy] += np.float32(dy / radius)
+
+
+@numba.njit(cache=True)
+def _equal_rows(runs, counts, k, m, y_low, y_high):
+    """Whether raster rows k and m hold the same explored runs within [y_low, y_high)."""
+    a = b = 0
+    while True:
+        while a < counts[k] and (runs[k, a, 1] <= y_low or runs[k, a, 0] >= y_high):
+            a += 1
+        while b < counts[m] and (runs[m, b, 1] <= y_low or runs[m, b, 0] >= y_high):
+            b += 1
+        if a == counts[k] or b == counts[m]:
+            return a == counts[k] and b == counts[m]
+        if (max(y_low, runs[k, a, 0]) != max(y_low, runs[m, b, 0])
+                or min(y_high, runs[k, a, 1]) != min(y_high, runs[m, b, 1])):
+            return False
+        a += 1
+        b += 1
+
+
+@numba.njit(cache=True)
+def _add_runs(sums, runs, count, k0, k1, y_low, y_high, gy, factor, phi_row, explored_row):
+    """Add φ and the explored pixel count of rows [k0, k1), which all hold `runs[:count]`, to
+    one row of blocks (`phi_row`, `explored_row`, indexed by block column)."""
+    rows = k1 - k0
+    for a in range(count):
+        start = max(y_low, int(runs[a, 0]))
+        stop = min(y_high, int(runs[a, 1]))
+        if start >= stop:
+            continue
+        lo = start
+        below = sums[k1, lo] - sums[k0, lo]
+        for c in range((start - gy) // factor, (stop - 1 - gy) // factor + 1):
+            hi = min(stop, gy + (c + 1) * factor)
+            above = sums[k1, hi] - sums[k0, hi]
+            phi_row[c] += above - below
+            explored_row[c] += (hi - lo) * rows
+            lo = hi
+            below = above
+
+
+@numba.njit(cache=True)
+def _local_maps(positions, sums, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps):
+    """Channels 0, 3 and 4 of `local_maps`."""
+    nx, ny = sums.shape[1] - 1, sums.shape[2] - 1
     factor = window // pooled
     half = window // 2
     phi = np.zeros((pooled, pooled))
@@ -997,7 +1071,7 @@ def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h,
     columns_inside = np.zeros(pooled)
     area = factor * factor
     for b in range(positions.shape[0]):
-        table = tables[b if tables.shape[0] > 1 else 0]
+        table = sums[b if sums.shape[0] > 1 else 0]
         for i in range(positions.shape[1]):
             phi[:] = 0.0
             explored[:] = 0.0
@@ -1008,25 +1082,22 @@ def _local_maps(positions, tables, intervals, counts, unknown, scale, x0, y0, h,
                 columns_inside[c] = max(0, min(ny, gy + (c + 1) * factor) - max(0, gy + c * factor))
             y_low, y_high = max(0, gy), min(ny, gy + window)
             runs = intervals[b, i]
-            for r in range(window):
-                k = gx + r
-                if k < 0 or k >= nx:
+            row_counts = counts[b, i]
+            for br in range(pooled):
+                k0, k1 = max(0, gx + br * factor), min(nx, gx + (br + 1) * factor)
+                if k0 >= k1:
                     continue
-                br = r // factor
-                rows_inside[br] += 1.0
-                for a in range(counts[b, i, k]):
-                    start = max(y_low, int(runs[k, a, 0]))
-                    stop = min(y_high, int(runs[k, a, 1]))
-                    if start >= stop:
-                        continue
-                    for c in range((start - gy) // factor, (stop - 1 - gy) // factor + 1):
-                        lo = max(start, gy + c * factor)
-                        hi = min(stop, gy + (c + 1) * factor)
-                        phi[br, c] += (table[k, hi, 0] - table[k, lo, 0]) / h
-                        explored[br, c] += hi - lo
+                rows_inside[br] = k1 - k0
+                k = k0
+                while k < k1:  # stretches of rows with the same runs, each summed at once
+                    stop = k + 1
+                    while stop < k1 and _equal_rows(runs, row_counts, k, stop, y_low, y_high):
+                        stop += 1
+                    _add_runs(table, runs[k], row_counts[k], k, stop, y_low, y_high, gy, factor, phi[br], explored[br])
+                    k = stop
             for br in range(pooled):
                 for c in range(pooled):
                     inside = rows_inside[br] * columns_inside[c]
-                    maps[b, i, br, c] = (phi[br, c] + unknown[b] * (inside - explored[br, c])) * scale[b] / area
-                    boundary[b, i, br, c] = 1.0 - inside / area
-                    explored_share[b, i, br, c] = explored[br, c] / area
+                    maps[b, i, 0, br, c] = (phi[br, c] + unknown[b] * (inside - explored[br, c])) * scale[b] / area
+                    maps[b, i, 3, br, c] = 1.0 - inside / area
+                    maps[b, i, 4, br, c] = explored[br, c] / area

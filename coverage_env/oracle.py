@@ -19,7 +19,7 @@ class Oracle:
         density: (nx, ny) φ on the raster, Σ φ h² = 1 (read-only).
         domain: the `Domain` (origin, resolution, mask, outline).
         mixture: the `GaussianMixture` that drew φ, or None for a user raster.
-        tables: (nx, ny + 1, 4) row tables of φ for `coverage_env.geometry.cell_moments` (read-only).
+        tables: `density.table_shape(nx, ny)` row tables of φ for `coverage_env.geometry.cell_moments` (read-only).
     """
 
     density: np.ndarray

@@ -9,7 +9,9 @@ attribute            shape               meaning
 ``positions``        (B, N, 2) float64   robot positions
 ``steps``            (B,) int64          steps taken since each environment's reset
 ``density``          (B, nx, ny)         φ of each environment (Σ φ h² = 1)
-``tables``           (B, nx, ny + 1, 4)  row tables of φ for the kernel
+``tables``           (B, *table_shape)   row tables of φ for the kernel (`density.row_tables`)
+``pixel_sums``       (B, nx+1, ny+1)     summed-area tables of φ for the map observations
+                                         (`density.pixel_sums`); None unless ``memory``
 ``means``/``sigmas`` (B, K, 2)/(B, K)    mixture peaks (K = 0 for a user raster)
 ``moments``          `CellMoments`       cell moments at the current positions
 ``reward``           (B,) float64        the coverage reward J(p) at the current positions
@@ -59,7 +61,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coverage_env.config import CoverageConfig
-from coverage_env.density import GaussianMixture, normalize, row_tables
+from coverage_env.density import GaussianMixture, normalize, pixel_sums, row_tables, table_shape
 from coverage_env.domain import Domain
 from coverage_env.geometry import (CellMoments, cell_moments, edge_list, explore, explored_mask, explored_moments,
                                    grow_intervals, local_maps, window_bounds)
@@ -95,7 +97,8 @@ class CoverageSim:
         self.positions = np.zeros((b, n, 2))
         self.steps = np.zeros(b, dtype=np.int64)
         self.density = np.zeros((b, nx, ny))
-        self.tables = np.zeros((b, nx, ny + 1, 4))
+        self.tables = np.zeros((b, *table_shape(nx, ny)))
+        self.pixel_sums = np.zeros((b, nx + 1, ny + 1)) if config.memory else None
         k = config.n_peaks if config.density is None else 0
         self.means = np.zeros((b, k, 2))
         self.sigmas = np.zeros((b, k))
@@ -168,6 +171,8 @@ class CoverageSim:
             else:
                 self.density[b] = self.fixed_density
             self.tables[b] = row_tables(self.density[b], self.domain)
+            if self.pixel_sums is not None:
+                self.pixel_sums[b] = pixel_sums(self.density[b])
             if positions is not None:
                 self.positions[b] = positions[slot]
             elif self.config.start == "uniform":
@@ -381,24 +386,8 @@ class CoverageSim:
         size = config.obs_map_size
         window = self.local_pixels
         scale = 1.0 / self.peak_density
-        maps, boundary, explored = local_maps(self.positions, self.tables, self.explored, self.explored_counts,
-                                              self.unknown_value, scale, self.domain.origin, self.domain.resolution,
-                                              window, size)
-        out = np.zeros(maps.shape[:2] + (MAP_CHANNELS, size, size), dtype=np.float32)
-        out[:, :, 0] = maps
-        out[:, :, 3] = boundary
-        out[:, :, 4] = explored
-        radius, h = config.comm_radius, self.domain.resolution
-        relative = self.positions[:, None, :, :] - self.positions[:, :, None, :]  # [b, i, j] = p_j - p_i
-        near = np.linalg.norm(relative, axis=-1) < radius
-        near[:, np.arange(config.n_robots), np.arange(config.n_robots)] = False
-        b, i, j = np.nonzero(near)
-        delta = relative[b, i, j]
-        cells = np.rint(delta * size / (radius * h * 2.0) + (size / 2.0 - h / 2.0)).astype(np.int64)
-        cells = np.clip(cells, 0, size - 1)
-        for channel in (0, 1):
-            np.add.at(out, (b, i, 1 + channel, cells[:, 0], cells[:, 1]), (delta[:, channel] / radius).astype(np.float32))
-        return out
+        return local_maps(self.positions, self.pixel_sums, self.explored, self.explored_counts, self.unknown_value,
+                          scale, self.domain.origin, self.domain.resolution, window, size, config.comm_radius)
 
     def map_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(`MAP_CHANNELS`, S, S) low and high of `map_observations` for one robot."""
@@ -442,6 +431,8 @@ class CoverageSim:
         names = ["positions", "density", "tables", "means", "sigmas", "weights"]
         if self.config.memory:
             names += ["explored", "explored_counts", "union_explored", "union_counts"]
+        if self.pixel_sums is not None:
+            names.append("pixel_sums")
         sizes = {name: getattr(self, name).nbytes // self.n_envs for name in names}
         sizes["moments"] = sum(getattr(self.moments, f).nbytes for f in self.moments.__dataclass_fields__
                                if getattr(self.moments, f) is not None) // self.n_envs if self.moments else 0
@@ -509,7 +500,7 @@ def peaks_sensed(means: np.ndarray, positions: np.ndarray, sensing_radius: float
 
 
 def area_tables(domain: Domain) -> np.ndarray:
-    """(1, nx, ny + 1, 4) row tables of the uniform density on `domain`, for `area_offsets`."""
+    """(1, *table_shape(nx, ny)) row tables of the uniform density on `domain`, for `area_offsets`."""
     return row_tables(normalize(domain.mask.astype(np.float64), domain), domain)[None]
 
 

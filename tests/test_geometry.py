@@ -160,6 +160,32 @@ def test_matches_row_reference(seed, radius):
     assert np.all(np.abs(m.mass - pixel_moments(p, setup[1], setup[0], radius)[0]) <= bound + 1e-12)
 
 
+# The row tables hold blocks of `density.TABLE_BLOCK` pixel edges: rasters whose ny + 1 edges fill
+# their last block exactly, leave one edge in it, or leave it nearly empty.
+@pytest.mark.parametrize("ny", [density.TABLE_BLOCK - 1, density.TABLE_BLOCK, density.TABLE_BLOCK + 1,
+                                3 * density.TABLE_BLOCK - 1])
+@pytest.mark.parametrize("radius", [0.4, INF])
+def test_blocked_tables_of_any_raster_height_match_the_row_reference(ny, radius):
+    domain = Domain.rectangle(3.0, ny * 0.1, 0.1)
+    rng = np.random.default_rng(ny)
+    phi = density.GaussianMixture.random(domain, 3, (0.3, 0.6), rng).rasterize(domain)
+    tables = density.row_tables(phi, domain)
+    assert tables.shape == density.table_shape(*domain.shape)
+    assert np.isnan(tables[-1, :, ny % density.TABLE_BLOCK + 1:]).all() and not np.isnan(tables[:-1]).any()
+    positions = domain.sample(rng, 5)
+    m = cell_moments(positions, tables[None], domain.origin, domain.resolution, radius)
+    assert_matches_row_reference(m, positions, (domain, phi, tables), radius)
+    np.testing.assert_allclose(m.mass_full.sum(), 1.0, rtol=1e-12)
+
+
+def test_pixel_sums_sum_every_rectangle_of_pixels():
+    phi = np.random.default_rng(0).random((7, 9))
+    sums = density.pixel_sums(phi)
+    for (k0, k1, j0, j1) in [(0, 7, 0, 9), (2, 3, 4, 8), (1, 6, 0, 1), (3, 3, 2, 5)]:
+        block = sums[k1, j1] - sums[k0, j1] - sums[k1, j0] + sums[k0, j0]
+        np.testing.assert_allclose(block, phi[k0:k1, j0:j1].sum(), atol=1e-12)
+
+
 # ------------------------------------------------------------------------------- analytic cases
 
 
