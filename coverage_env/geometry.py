@@ -1053,7 +1053,7 @@ def _add_runs(sums, runs, count, k0, k1, y_low, y_high, gy, factor, phi_row, exp
         for c in range((start - gy) // factor, (stop - 1 - gy) // factor + 1):
             hi = min(stop, gy + (c + 1) * factor)
             above = sums[k1, hi] - sums[k0, hi]
-            phi_row[c] += above - below
+            phi_row[c] += max(above - below, 0.0)  # φ >= 0; the differences can round below 0
             explored_row[c] += (hi - lo) * rows
             lo = hi
             below = above

@@ -15,25 +15,28 @@ One `step` moves all B environments with one `CoverageSim.step` (no per-environm
 The layout follows TorchRL's multi-agent convention (as its VMAS and PettingZoo wrappers): one
 group "robots" whose entries have batch shape (B, N):
 
-======================================  ==============  ================================================
-key                                     shape           meaning
-======================================  ==============  ================================================
-("robots", "observation")               (B, N, 3) f32   [p - c(r), m(r)], the paper's input (`CoverageSim.features`)
-("robots", "area_offsets")              (B, N, 2) f32   p - g (`CoverageSim.area_offsets`; `area_offsets=False` leaves it out)
-("robots", "action")                    (B, N, 2) f32   displacement, scaled down to ``max_speed`` by the sim
-("robots", "reward")                    (B, N, 1) f32   the team reward (every robot the same), ``reward_mode``
-("robots", "done"/"terminated"/         (B, N, 1) bool  per robot; robots never fail, so terminated is False
-"truncated")                                            and truncated = done = the episode reached ``max_cycles``
-"done"/"terminated"/"truncated"         (B, 1) bool     the same per environment (what collectors reset on)
-"adjacency"                             (B, N, N) bool  Voronoi (Delaunay) neighbours, the GNN's graph
-"positions"                             (B, N, 2) f64   robot positions (the GNN's edge weights C‖pᵢ − pⱼ‖)
-"state"                                 (B, 5N+2+4K)    global state for a centralized critic (float32): positions
-                                                        (2N, divided by the domain's larger extent), features
-                                                        (3N), t / T, J / 100, and the privileged density: the K
-                                                        mixture means (2K, scaled as the positions), widths (K)
-                                                        and weights (K) (K = 0 for a user raster)
-"coverage"                              (B, 1) f64      the coverage J at the current positions
-======================================  ==============  ================================================
+======================================  ================  ================================================
+key                                     shape             meaning
+======================================  ================  ================================================
+("robots", "observation")               (B, N, 3) f32     [p - c(r), m(r)], the paper's input (`CoverageSim.features`)
+("robots", "area_offsets")              (B, N, 2) f32     p - g (`CoverageSim.area_offsets`; `area_offsets=False` leaves it out)
+("robots", "maps")                      (B, N, 5, S, S)   LPAC's map observations (`CoverageSim.map_observations`,
+                                        f32               S = ``obs_map_size``), only for ``obs_mode="maps"``; bounds
+                                                          `CoverageSim.map_bounds`, as the PettingZoo env's "maps" Box
+("robots", "action")                    (B, N, 2) f32     displacement, scaled down to ``max_speed`` by the sim
+("robots", "reward")                    (B, N, 1) f32     the team reward (every robot the same), ``reward_mode``
+("robots", "done"/"terminated"/         (B, N, 1) bool    per robot; robots never fail, so terminated is False
+"truncated")                                              and truncated = done = the episode reached ``max_cycles``
+"done"/"terminated"/"truncated"         (B, 1) bool       the same per environment (what collectors reset on)
+"adjacency"                             (B, N, N) bool    Voronoi (Delaunay) neighbours, the GNN's graph
+"positions"                             (B, N, 2) f64     robot positions (the GNN's edge weights C‖pᵢ − pⱼ‖)
+"state"                                 (B, 5N+2+4K)      global state for a centralized critic (float32): positions
+                                                          (2N, divided by the domain's larger extent), features
+                                                          (3N), t / T, J / 100, and the privileged density: the K
+                                                          mixture means (2K, scaled as the positions), widths (K)
+                                                          and weights (K) (K = 0 for a user raster)
+"coverage"                              (B, 1) f64        the coverage J at the current positions
+======================================  ================  ================================================
 
 Resetting: `reset()` resets every environment; a tensordict with ``"_reset"`` (B, 1) (or
 ``("robots", "_reset")`` (B, N, 1), any robot) resets those environments only, which is what
@@ -70,7 +73,8 @@ STATE_J_SCALE = 100.0
 
 
 class CoverageTorchRLEnv(EnvBase):
-    """B coverage environments of one `CoverageConfig` as a batched TorchRL env (see the module doc).
+    """B coverage environments of one `CoverageConfig` as a batched TorchRL env (see the module doc);
+    a config with ``obs_mode="maps"`` adds ("robots", "maps").
 
     Args:
         config: the env config (default the paper's); `fields` replace its fields (e.g. ``reward_mode``).
@@ -87,6 +91,7 @@ class CoverageTorchRLEnv(EnvBase):
         self.num_envs = sim.n_envs
         self.n_robots = sim.config.n_robots
         self.with_area_offsets = bool(area_offsets)
+        self.with_maps = sim.config.obs_mode == "maps"
         x0, y0, x1, y1 = self.sim.domain.bounds
         self.position_scale = float(max(x1 - x0, y1 - y0))
         self._next_seeds: list[int | None] = [None] * self.num_envs
@@ -107,6 +112,10 @@ class CoverageTorchRLEnv(EnvBase):
         }
         if self.with_area_offsets:
             robots["area_offsets"] = Unbounded(shape=(b, n, 2), dtype=torch.float32, device=dev)
+        if self.with_maps:
+            # TorchRL keeps one robot's bounds, but building the spec briefly holds them at (B, N, 5, S, S)
+            low, high = (torch.as_tensor(bound).expand(b, n, *bound.shape) for bound in self.sim.map_bounds())
+            robots["maps"] = Bounded(low, high, shape=low.shape, dtype=torch.float32, device=dev)
         self.observation_spec = Composite(
             {
                 GROUP: Composite(robots, shape=(b, n), device=dev),
@@ -155,48 +164,56 @@ class CoverageTorchRLEnv(EnvBase):
 
     # --------------------------------------------------------------- episodes
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        mask = None
-        if tensordict is not None:
-            parts = []
-            if "_reset" in tensordict.keys():
-                parts.append(tensordict.get("_reset").reshape(self.num_envs, -1).any(-1))
-            if (GROUP, "_reset") in tensordict.keys(include_nested=True):
-                parts.append(tensordict.get((GROUP, "_reset")).reshape(self.num_envs, -1).any(-1))
-            if parts:
-                mask = parts[0]
-                for part in parts[1:]:
-                    mask = mask | part
-        indices = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask.cpu().numpy())
+        mask = self._reset_mask(tensordict)
+        indices = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         if len(indices):
             seeds = [self._next_seeds[i] for i in indices]
             self.sim.reset(seeds=seeds, env_indices=indices)
             for i in indices:
                 self._next_seeds[i] = None
-        return self._observation(done=torch.zeros(self.num_envs, dtype=torch.bool))
+        return self._observation(np.zeros(self.num_envs, dtype=bool))
+
+    def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray | None:
+        """(B,) bool: the environments that ``"_reset"`` or ``("robots", "_reset")`` (any robot)
+        name in `tensordict`; None (every environment) without either key."""
+        if tensordict is None:
+            return None
+        mask = None
+        for key in ("_reset", (GROUP, "_reset")):
+            flags = tensordict.get(key, None)
+            if flags is not None:
+                part = flags.reshape(self.num_envs, -1).any(-1).cpu().numpy()
+                mask = part if mask is None else mask | part
+        return mask
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get((GROUP, "action"))
         rewards = self.sim.step(action.detach().cpu().numpy())  # validates (finite, shape) and clips the speed
-        done = torch.from_numpy(self.sim.truncated())
-        out = self._observation(done=done)
-        reward = torch.from_numpy(rewards.astype(np.float32))
-        out.set((GROUP, "reward"), reward.reshape(-1, 1, 1).expand(self.num_envs, self.n_robots, 1).clone().to(self.device))
-        return out
+        return self._observation(self.sim.truncated(), rewards.astype(np.float32))
 
-    def _observation(self, done: torch.Tensor) -> TensorDictBase:
+    def _observation(self, done: np.ndarray, rewards: np.ndarray | None = None) -> TensorDictBase:
+        """The tensordict of the sim's current state: `done` (B,) bool is the episode-end flag,
+        `rewards` (B,) float32 the team rewards of a step (None at reset: no reward entry). No
+        tensor shares memory with the sim (its arrays are copied where the sim writes into them later)."""
         b, n, sim = self.num_envs, self.n_robots, self.sim
         features = sim.features()
+        done_robots = np.repeat(done, n).reshape(b, n, 1)
         group = {"observation": torch.from_numpy(features)}
         if self.with_area_offsets:
             group["area_offsets"] = torch.from_numpy(sim.area_offsets())
-        done_agents = done.reshape(b, 1, 1).expand(b, n, 1)
-        group.update(done=done_agents.clone(), terminated=torch.zeros(b, n, 1, dtype=torch.bool),
-                     truncated=done_agents.clone())
+        if self.with_maps:
+            group["maps"] = torch.from_numpy(sim.map_observations())
+        group["done"] = torch.from_numpy(done_robots)
+        group["terminated"] = torch.zeros(b, n, 1, dtype=torch.bool)
+        group["truncated"] = torch.from_numpy(done_robots.copy())
+        if rewards is not None:
+            group["reward"] = torch.from_numpy(np.repeat(rewards, n).reshape(b, n, 1))
         state = np.concatenate(
             [sim.positions.reshape(b, -1) / self.position_scale, features.reshape(b, -1),
              (sim.steps / self.config.max_cycles)[:, None], sim.reward[:, None] / STATE_J_SCALE,
-             sim.means.reshape(b, -1) / self.position_scale, sim.sigmas, sim.weights], axis=1,
-        ).astype(np.float32)
+             sim.means.reshape(b, -1) / self.position_scale, sim.sigmas, sim.weights],
+            axis=1, dtype=np.float32, casting="same_kind",
+        )
         done = done.reshape(b, 1)
         out = TensorDict(
             {
@@ -204,10 +221,10 @@ class CoverageTorchRLEnv(EnvBase):
                 "adjacency": torch.from_numpy(sim.moments.adjacency.copy()),
                 "positions": torch.from_numpy(sim.positions.copy()),
                 "state": torch.from_numpy(state),
-                "coverage": torch.from_numpy(sim.reward.copy()).reshape(b, 1),
-                "done": done.clone(),
+                "coverage": torch.from_numpy(sim.reward.reshape(b, 1).copy()),
+                "done": torch.from_numpy(done),
                 "terminated": torch.zeros(b, 1, dtype=torch.bool),
-                "truncated": done.clone(),
+                "truncated": torch.from_numpy(done.copy()),
             },
             batch_size=(b,),
         )

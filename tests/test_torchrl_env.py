@@ -1,5 +1,5 @@
 """The batched TorchRL env (`coverage_env.torchrl_env`): specs, bit-for-bit agreement with single
-envs, partial reset, seeding and auto-reset in a collector."""
+envs, map observations, partial reset, seeding and auto-reset in a collector."""
 
 from __future__ import annotations
 
@@ -16,6 +16,10 @@ from coverage_env.sim import CoverageSim  # noqa: E402
 from coverage_env.torchrl_env import GROUP, CoverageTorchRLEnv  # noqa: E402
 
 CONFIG = CoverageConfig(max_cycles=6, reward_mode="delta")
+#: CoverageControl's task in miniature (128², 6 robots, sensor 16, window 48) with 8 x 8 map observations.
+MAPS_CONFIG = CoverageConfig.coveragecontrol(
+    obs_mode="maps", width=128.0, length=128.0, n_robots=6, n_peaks=6, sigma_range=(6.0, 9.0), sensor_size=16.0,
+    comm_radius=40.0, local_map_size=48.0, max_speed=3.0, max_cycles=4, obs_map_size=8)
 
 
 def test_check_env_specs_and_layout():
@@ -30,6 +34,7 @@ def test_check_env_specs_and_layout():
     assert env.full_reward_spec[GROUP, "reward"].shape == (3, n, 1)
     assert set(env.done_keys) == {"done", "terminated", "truncated", (GROUP, "done"), (GROUP, "terminated"),
                                   (GROUP, "truncated")}
+    assert td[GROUP].get("maps", None) is None
     check_env_specs(CoverageTorchRLEnv(CONFIG, num_envs=2, area_offsets=False), seed=1)
 
 
@@ -66,6 +71,65 @@ def test_batched_rollout_equals_single_sims_bit_for_bit():
         td = out.clone()
     for i, sim in enumerate(singles):
         assert np.array_equal(td["positions"][i].numpy(), sim.positions[0])
+
+
+def test_maps_spec_and_agreement_with_sim_and_pettingzoo():
+    b, seed, n, size = 3, 5, MAPS_CONFIG.n_robots, MAPS_CONFIG.obs_map_size
+    env = CoverageTorchRLEnv(MAPS_CONFIG, num_envs=b)
+    check_env_specs(env, seed=0)
+    spec = env.observation_spec[GROUP, "maps"]
+    assert spec.shape == (b, n, 5, size, size) and spec.dtype == torch.float32
+    pz = CoverageEnv(config=MAPS_CONFIG)
+    box = pz.observation_space("robot_0")["maps"]
+    assert np.array_equal(spec.space.low[1, 2].numpy(), box.low) and np.array_equal(spec.space.high[0, 4].numpy(), box.high)
+    env.set_seed(seed)
+    td = env.reset()
+    sim = CoverageSim(MAPS_CONFIG, n_envs=b)
+    sim.reset(seeds=[seed + i for i in range(b)])
+    observations, _ = pz.reset(seed=seed)
+    rng = np.random.default_rng(1)
+    for _ in range(MAPS_CONFIG.max_cycles):
+        maps = td[GROUP, "maps"]
+        assert maps.dtype == torch.float32 and maps[:, :, 0].max() > 0 and maps[:, :, 1:3].abs().max() > 0
+        assert np.array_equal(maps.numpy(), sim.map_observations())
+        assert np.array_equal(maps[0].numpy(), np.stack([observations[a]["maps"] for a in pz.possible_agents]))
+        assert np.array_equal(td[GROUP, "observation"][0].numpy(), np.stack([observations[a]["features"] for a in pz.possible_agents]))
+        actions = rng.uniform(-4.0, 4.0, size=(b, n, 2)).astype(np.float32)
+        td[GROUP, "action"] = torch.from_numpy(actions)
+        td = env.step(td)["next"].clone()
+        sim.step(actions)
+        observations, _, _, _, _ = pz.step(dict(zip(pz.possible_agents, actions[0])))
+    assert np.array_equal(td[GROUP, "maps"].numpy(), sim.map_observations())
+
+
+def test_maps_lie_within_their_spec():
+    """The maps of a rollout lie within the spec's bounds (`CoverageSim.map_bounds`, the PettingZoo Box)."""
+    env = CoverageTorchRLEnv(MAPS_CONFIG, num_envs=3, area_offsets=False)
+    env.set_seed(5)
+    spec = env.observation_spec[GROUP, "maps"]
+    rollout = env.rollout(MAPS_CONFIG.max_cycles)
+    for maps in (rollout[:, t][GROUP, "maps"] for t in range(MAPS_CONFIG.max_cycles)):
+        assert spec.is_in(maps)
+    assert spec.is_in(rollout[:, -1]["next", GROUP, "maps"])
+
+
+def test_outputs_share_no_memory():
+    """Every tensor of a step's output has its own memory, which later steps and resets leave alone."""
+    env = CoverageTorchRLEnv(CONFIG, num_envs=3)
+    env.set_seed(3)
+    td = env.reset()
+    td[GROUP, "action"] = torch.full((3, CONFIG.n_robots, 2), 0.4)
+    out = env.step(td)["next"]
+    leaves = {key: out.get(key) for key in out.keys(include_nested=True, leaves_only=True)}
+    storages = [tensor.untyped_storage().data_ptr() for tensor in leaves.values()]
+    assert len(set(storages)) == len(storages)
+    kept = {key: tensor.clone() for key, tensor in leaves.items()}
+    env.reset(out.clone().set("_reset", torch.tensor([[True], [False], [False]])))
+    td = td.exclude("next")
+    for _ in range(2):
+        td = env.step_mdp(env.step(td))
+    for key, tensor in leaves.items():
+        assert torch.equal(tensor, kept[key]), key
 
 
 def test_seeds_independent_of_batch_size_and_reset_with_seeds():
