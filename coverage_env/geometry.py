@@ -596,7 +596,7 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
     half side `radius`."""
     inv_h = 1.0 / h
     limited = radius < np.inf
-    last_edge = round((y1 - y0) * inv_h)
+    last_edge = _raster_shape(table)[1]
     last = last_edge - 1
     row_variance = h * h / 12.0
     for i in range(p.shape[0]):
@@ -689,6 +689,9 @@ def _single_large(positions, slots, tables, x0, y0, h, radius, graph, out, adjac
 #: Columns of `explored_moments`' per-robot output: mass, x and y moments (per unit row width),
 #: the mean of the cell polygon's vertices and how many there are.
 _E_MASS, _E_X, _E_Y, _E_VX, _E_VY, _E_VERTICES = range(6)
+#: Channels of `CoverageSim.map_observations`: explored map, neighbours' Δx and Δy, boundary,
+#: explored share.
+MAP_CHANNELS = 5
 #: CoverageControl's kEps (``constants.h``): a cell whose mass is below kEps times the raster's
 #: largest pixel mass goes to the mean of its polygon's vertices (``VoronoiCell::
 #: ComputeFinalCentroid``, ``CGAL::centroid`` of the vertex range).
@@ -977,8 +980,8 @@ def _polygon(i, p, x0, y0, x1, y1, owner):
 def local_maps(positions: np.ndarray, sums: np.ndarray, intervals: np.ndarray, counts: np.ndarray,
                unknown: np.ndarray, scale: np.ndarray, origin: tuple[float, float], resolution: float, window: int,
                pooled: int, comm_radius: float) -> np.ndarray:
-    """LPAC's perception input per robot, pooled to `pooled` x `pooled`: (B, N, 5, pooled, pooled)
-    float32 with the channels of `CoverageSim.map_observations`.
+    """LPAC's perception input per robot, pooled to `pooled` x `pooled`: (B, N, `MAP_CHANNELS`,
+    pooled, pooled) float32, the channels of `CoverageSim.map_observations`.
 
     For robot i of env b, in the `window`-pixel square around its nearest grid point (as
     `window_bounds`): 0, its explored map (φ on set i of ``intervals[b]``, ``unknown[b]``
@@ -995,7 +998,7 @@ def local_maps(positions: np.ndarray, sums: np.ndarray, intervals: np.ndarray, c
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     batch, n = positions.shape[:2]
-    maps = np.zeros((batch, n, 5, pooled, pooled), dtype=np.float32)
+    maps = np.zeros((batch, n, MAP_CHANNELS, pooled, pooled), dtype=np.float32)
     _local_maps(positions, sums, intervals, counts, np.asarray(unknown, dtype=np.float64),
                 np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
                 int(pooled), maps)
@@ -1071,7 +1074,7 @@ def _local_maps(positions, sums, intervals, counts, unknown, scale, x0, y0, h, w
     columns_inside = np.zeros(pooled)
     area = factor * factor
     for b in range(positions.shape[0]):
-        table = sums[b if sums.shape[0] > 1 else 0]
+        summed = sums[b if sums.shape[0] > 1 else 0]
         for i in range(positions.shape[1]):
             phi[:] = 0.0
             explored[:] = 0.0
@@ -1093,7 +1096,7 @@ def _local_maps(positions, sums, intervals, counts, unknown, scale, x0, y0, h, w
                     stop = k + 1
                     while stop < k1 and _equal_rows(runs, row_counts, k, stop, y_low, y_high):
                         stop += 1
-                    _add_runs(table, runs[k], row_counts[k], k, stop, y_low, y_high, gy, factor, phi[br], explored[br])
+                    _add_runs(summed, runs[k], row_counts[k], k, stop, y_low, y_high, gy, factor, phi[br], explored[br])
                     k = stop
             for br in range(pooled):
                 for c in range(pooled):

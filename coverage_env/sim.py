@@ -63,17 +63,14 @@ import numpy as np
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, normalize, pixel_sums, row_tables, table_shape
 from coverage_env.domain import Domain
-from coverage_env.geometry import (CellMoments, cell_moments, edge_list, explore, explored_mask, explored_moments,
-                                   grow_intervals, local_maps, window_bounds)
+from coverage_env.geometry import (MAP_CHANNELS, CellMoments, cell_moments, edge_list, explore, explored_mask,
+                                   explored_moments, grow_intervals, local_maps, window_bounds)
 from coverage_env.oracle import Oracle
 
 _START_ATTEMPTS = 1000
 _AREA_CHUNK = 65536  # configurations per kernel call of `area_offsets` (bounds its memory)
 
 
-#: Channels of `CoverageSim.map_observations`: explored map, neighbours' Δx and Δy, boundary,
-#: explored share.
-MAP_CHANNELS = 5
 #: The channels of `CoverageSim.map_observations` whose values are x and y components.
 MAP_VECTOR_CHANNELS = (1, 2)
 
@@ -430,9 +427,7 @@ class CoverageSim:
         """Bytes of state per environment, by array (the explored runs included when memory is on)."""
         names = ["positions", "density", "tables", "means", "sigmas", "weights"]
         if self.config.memory:
-            names += ["explored", "explored_counts", "union_explored", "union_counts"]
-        if self.pixel_sums is not None:
-            names.append("pixel_sums")
+            names += ["explored", "explored_counts", "union_explored", "union_counts", "pixel_sums"]
         sizes = {name: getattr(self, name).nbytes // self.n_envs for name in names}
         sizes["moments"] = sum(getattr(self.moments, f).nbytes for f in self.moments.__dataclass_fields__
                                if getattr(self.moments, f) is not None) // self.n_envs if self.moments else 0
