@@ -67,10 +67,12 @@ def measure(python: str, repeats: int, seed: int = 0) -> dict[str, float]:
                            density=density, max_cycles=10**6)
     env = CoverageEnv(config=whole)
     env.reset(seed=seed, options={"positions": start})
+    action_dicts = [{agent: action[i].astype(np.float32) for i, agent in enumerate(env.possible_agents)}
+                    for action in actions]
 
     def whole_steps() -> None:
-        for action in actions:
-            env.step({agent: action[i].astype(np.float32) for i, agent in enumerate(env.possible_agents)})
+        for action in action_dicts:
+            env.step(action)
 
     oracle = sim.oracle(0)
     tries, iterations = theirs["parameters"]["lloyd_tries"], theirs["parameters"]["lloyd_iterations"]

@@ -354,5 +354,5 @@ def run(args: argparse.Namespace) -> dict[str, float]:
     for name in names:
         value, unit = FIGURES[name](args.repeats) if name in FIGURES else REFERENCE_FIGURES[name](args.repeats, python)
         results[name] = value
-        print(f"{name:<18}{value:>14,.3f}  {unit}", flush=True)
+        print(f"{name:<26}{value:>14,.3f}  {unit}", flush=True)
     return results

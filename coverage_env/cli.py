@@ -156,7 +156,8 @@ def add_dataclass_arguments(parser: Any, cls: type, names: Sequence[str] | None 
     A field's ``metadata`` may refine its option (all keys optional): ``"aliases"``, more option
     strings (e.g. an older spelling, ``("--clip",)``); ``"type"``, an argparse type that parses
     the value instead of the annotation's (e.g. `positive_int`; the dataclass's check still
-    follows); ``"choices"``, the values argparse accepts (then the check at parsing)."""
+    follows); ``"choices"``, the values argparse accepts (argparse then checks membership instead of the
+    dataclass)."""
     group = parser.add_argument_group(title or f"{cls.__name__} fields")
     docs = field_docstrings(cls)
     defaults = dict(defaults or {})

@@ -131,14 +131,22 @@ def row_tables(phi: np.ndarray, domain: Domain) -> np.ndarray:
 
     Entry [j // TABLE_BLOCK, k, j % TABLE_BLOCK] is pixel edge j of raster row k: its columns
     p < 3 hold the integral along the row of y^p φ from the row's start to edge j, column 3 holds
-    φ on pixel j (0 at edge ny). The entries past edge ny are NaN: they mark the raster's end and
-    are never read. Blocking keeps one edge's entries of neighbouring rows within a few hundred
-    bytes, so a cell's boundary, which moves little from one row to the next, reads memory that
-    neighbours what it read on the row before; the four values a look-up needs share a cache line.
+    φ on pixel j (0 at edge ny). The entries past edge ny are NaN: they mark the raster's end
+    (`geometry` finds ny from them) and are never read as values. Blocking keeps one edge's entries
+    of neighbouring rows within a few hundred bytes, so a cell's boundary, which moves little from
+    one row to the next, reads memory that neighbours what it read on the row before.
     """
     phi = np.ascontiguousarray(phi, dtype=np.float64)
     tables = np.empty(table_shape(*phi.shape))
     _fill_tables(phi, _pixel_moments(domain.origin[1], domain.resolution, phi.shape[1]), tables)
+    return tables
+
+
+def zero_row_tables(count: int, nx: int, ny: int) -> np.ndarray:
+    """(count, *table_shape(nx, ny)) row tables of a zero raster, end marked as `row_tables` marks
+    it: room to fill with `row_tables` in place."""
+    tables = np.zeros((count, *table_shape(nx, ny)))
+    tables[:, -1, :, ny % TABLE_BLOCK + 1:] = np.nan
     return tables
 
 

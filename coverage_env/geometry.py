@@ -267,9 +267,9 @@ def _clip(xs, ys, tags, count, ax, ay, bound, tag, out_x, out_y, out_tags):
 
 
 @numba.njit(cache=True, inline="always")
-def _entry(table, k, j, column):
-    """Column `column` of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
-    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1), column]
+def _edge(table, k, j):
+    """The four values of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
+    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1)]
 
 
 @numba.njit(cache=True)
@@ -291,7 +291,7 @@ def _row_integrals(table, k, y, y0, h, inv_h, last):
     elif j > last:
         j = last
     edge = y0 + j * h
-    entry = table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1)]
+    entry = _edge(table, k, j)
     value = entry[3]
     f0 = entry[0] + value * (y - edge)
     f1 = entry[1] + value * (y * y - edge * edge) * 0.5
@@ -609,7 +609,7 @@ def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_low
             low, high = _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper)
             if not low < high:
                 continue
-            negligible = _NEGLIGIBLE * _entry(table, k, last_edge, 0)
+            negligible = _NEGLIGIBLE * _edge(table, k, last_edge)[0]
             a0, a1, a2 = _row_integrals(table, k, low, y0, h, inv_h, last)
             b0, b1, b2 = _row_integrals(table, k, high, y0, h, inv_h, last)
             m0 = b0 - a0

@@ -61,7 +61,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coverage_env.config import CoverageConfig
-from coverage_env.density import GaussianMixture, normalize, pixel_sums, row_tables, table_shape
+from coverage_env.density import GaussianMixture, normalize, pixel_sums, row_tables, zero_row_tables
 from coverage_env.domain import Domain
 from coverage_env.geometry import (MAP_CHANNELS, CellMoments, cell_moments, edge_list, explore, explored_mask,
                                    explored_moments, grow_intervals, local_maps, window_bounds)
@@ -94,7 +94,7 @@ class CoverageSim:
         self.positions = np.zeros((b, n, 2))
         self.steps = np.zeros(b, dtype=np.int64)
         self.density = np.zeros((b, nx, ny))
-        self.tables = np.zeros((b, *table_shape(nx, ny)))
+        self.tables = zero_row_tables(b, nx, ny)
         self.pixel_sums = np.zeros((b, nx + 1, ny + 1)) if config.memory else None
         k = config.n_peaks if config.density is None else 0
         self.means = np.zeros((b, k, 2))
@@ -424,7 +424,8 @@ class CoverageSim:
         return np.where(mask, self.density[env_index], self.unknown_value[env_index])
 
     def state_bytes(self) -> dict[str, int]:
-        """Bytes of state per environment, by array (the explored runs included when memory is on)."""
+        """Bytes of state per environment, by array (with memory on, the explored runs and the
+        summed-area tables included)."""
         names = ["positions", "density", "tables", "means", "sigmas", "weights"]
         if self.config.memory:
             names += ["explored", "explored_counts", "union_explored", "union_counts", "pixel_sums"]

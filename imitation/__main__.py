@@ -58,7 +58,7 @@ from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
 from imitation.dagger import dagger
 from imitation.dataset import EXPERTS, generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
-from imitation.rl import RLConfig
+from imitation.rl import RLConfig, rl_metadata, train_ppo
 from imitation.train import TrainConfig, TrainingDiverged, checkpoint_metadata, train_bc
 from policies.expert import N_RUNS
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
@@ -285,7 +285,7 @@ def _rl_arguments(rl: argparse.ArgumentParser) -> None:
                                   "keeps its env config)")
     fields = [field.name for field in dataclasses.fields(RLConfig)]
     grouped = {name for _, names in RL_GROUPS for name in names}
-    rest = [name for name in fields if name not in grouped]
+    rest = [name for name in fields if name not in grouped and name != "validation_seeds"]
     groups = {title: add_dataclass_arguments(rl, RLConfig, names=names, title=f"{title} (RLConfig fields)")
               for title, names in (*RL_GROUPS, ("other", rest)) if names}
     first, count = RLConfig().validation_seeds
@@ -320,7 +320,6 @@ def _rl_from_scratch(args: argparse.Namespace) -> tuple[GNNConfig, CoverageConfi
 
 def _run_rl(args: argparse.Namespace, command: str) -> None:
     """PPO, holding the writer lock of the checkpoint's folder; the state file is <out>.state.pt."""
-    from imitation.rl import rl_metadata, train_ppo
     from policies.gnn import CoverageGNN
 
     config = _rl_config(args)

@@ -178,6 +178,12 @@ def test_blocked_tables_of_any_raster_height_match_the_row_reference(ny, radius)
     np.testing.assert_allclose(m.mass_full.sum(), 1.0, rtol=1e-12)
 
 
+def test_zero_row_tables_mark_the_raster_end_as_row_tables_do():
+    domain = Domain.rectangle(2.0, 1.7, 0.1)  # ny = 17
+    filled = density.row_tables(np.zeros(domain.shape), domain)
+    np.testing.assert_array_equal(density.zero_row_tables(2, *domain.shape), np.stack([filled, filled]))
+
+
 def test_pixel_sums_sum_every_rectangle_of_pixels():
     phi = np.random.default_rng(0).random((7, 9))
     sums = density.pixel_sums(phi)
@@ -479,7 +485,7 @@ def test_two_coincident_groups():
 def test_batched_parallel_call_matches_single_calls():
     setups = [mixture(0.1, seed) for seed in range(3)]
     domain = setups[0][0]
-    tables = np.concatenate([s[2] for s in setups])  # (3, nx, ny + 1, 4)
+    tables = np.concatenate([s[2] for s in setups])  # (3, *table_shape(nx, ny))
     rng = np.random.default_rng(5)
     batch = 9  # > 4: the numba parallel path
     positions = np.stack([domain.sample(rng, 10) for _ in range(batch)])
