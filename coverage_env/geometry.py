@@ -1023,9 +1023,15 @@ def _neighbour_maps(positions, radius, h, maps):
                 maps[b, i, 2, cx, cy] += np.float32(dy / radius)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _equal_rows(runs, counts, k, m, y_low, y_high):
     """Whether raster rows k and m hold the same explored runs within [y_low, y_high)."""
+    if counts[k] == counts[m]:  # the same runs everywhere (the common case)
+        a = 0
+        while a < counts[k] and runs[k, a, 0] == runs[m, a, 0] and runs[k, a, 1] == runs[m, a, 1]:
+            a += 1
+        if a == counts[k]:
+            return True
     a = b = 0
     while True:
         while a < counts[k] and (runs[k, a, 1] <= y_low or runs[k, a, 0] >= y_high):
@@ -1041,7 +1047,7 @@ def _equal_rows(runs, counts, k, m, y_low, y_high):
         b += 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _add_runs(sums, runs, count, k0, k1, y_low, y_high, gy, factor, phi_row, explored_row):
     """Add φ and the explored pixel count of rows [k0, k1), which all hold `runs[:count]`, to
     one row of blocks (`phi_row`, `explored_row`, indexed by block column)."""

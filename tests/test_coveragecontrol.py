@@ -399,6 +399,21 @@ def test_clairvoyant_cvt_beats_decentralized_on_a_short_episode():
 
 
 # ------------------------------------------------------------------ map observations
+def test_rows_compare_by_their_runs_inside_the_window():
+    from coverage_env.geometry import _equal_rows
+
+    runs = np.zeros((4, 3, 2), dtype=np.int16)
+    counts = np.array([2, 1, 2, 1], dtype=np.int16)
+    runs[0, :2] = [(0, 5), (10, 20)]   # a run left of the window [8, 30), then [10, 20)
+    runs[1, :1] = [(10, 20)]           # the same inside the window
+    runs[2, :2] = [(0, 5), (10, 21)]
+    runs[3, :1] = [(9, 20)]            # [9, 20) starts inside the window too: different
+    assert _equal_rows(runs, counts, 0, 1, 8, 30) and _equal_rows(runs, counts, 1, 0, 8, 30)
+    assert _equal_rows(runs, counts, 0, 0, 8, 30)
+    assert not _equal_rows(runs, counts, 0, 2, 8, 30) and not _equal_rows(runs, counts, 1, 3, 8, 30)
+    assert _equal_rows(runs, counts, 0, 2, 8, 20) and _equal_rows(runs, counts, 1, 3, 10, 30)
+
+
 @pytest.mark.parametrize("unknown", [0.0, 0.5])
 def test_map_observations_equal_an_independent_rasterization(unknown):
     config = small_cc(obs_mode="maps", obs_map_size=8, unknown_importance=unknown)
