@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.timing import median_seconds
 from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
 from coverage_env.sim import CoverageSim
@@ -43,10 +44,8 @@ STEPS = 8
 
 
 @functools.lru_cache(maxsize=4)
-def measure(python: str, repeats: int, seed: int = 0) -> dict[str, float]:
+def measure(python: str, repeats: int, seed: int = 0) -> dict[str, float | int]:
     """Both sides' timings on the world of `seed` (medians of `repeats`; see the module doc)."""
-    from benchmarks.perf import median_seconds
-
     config = CoverageConfig.coveragecontrol(obs_mode="maps")
     sim = CoverageSim(config, n_envs=1)
     sim.reset(seeds=[seed])
@@ -84,6 +83,7 @@ def measure(python: str, repeats: int, seed: int = 0) -> dict[str, float]:
         "whole_step_ms": 1e3 * median_seconds(whole_steps, repeats) / STEPS,
         "expert_s": median_seconds(lambda: stopping.plan(oracle, config.n_robots), plan_repeats),
         "expert_exhaustive_s": median_seconds(lambda: exhaustive.plan(oracle, config.n_robots), plan_repeats),
+        "lloyd_tries": tries, "lloyd_iterations": iterations,
         **{f"coveragecontrol_{name}": value for name, value in theirs.items() if name != "parameters"},
     }
 
@@ -122,6 +122,6 @@ def expert_ratio(repeats: int, python: str) -> tuple[float, str]:
     t = measure(python, repeats)
     return t["coveragecontrol_near_optimal_cvt_s"] / t["expert_s"], (
         f"x CoverageControl's NearOptimalCVT ({t['coveragecontrol_near_optimal_cvt_s']:.2f} s) per expert plan of "
-        f"ours, 10 tries x <= 100 iterations, stop below 1 px ({t['expert_s']:.3f} s; without early stop "
+        f"ours, {t['lloyd_tries']} tries x <= {t['lloyd_iterations']} iterations, stop below 1 px ({t['expert_s']:.3f} s; without early stop "
         f"{t['expert_exhaustive_s']:.3f} s, "
         f"{t['coveragecontrol_near_optimal_cvt_s'] / t['expert_exhaustive_s']:.1f}x) (target >= 50x)")

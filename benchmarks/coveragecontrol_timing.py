@@ -1,8 +1,9 @@
 """Times CoverageControl itself on a world given by `benchmarks.coveragecontrol_speed`.
 
 Run by that module with the Python of a separate environment that has ``coverage-control==1.3.1``
-(GPL, never a dependency of ours), so this file imports nothing of ours: only numpy and
-coverage_control. Usage: ``python coveragecontrol_timing.py WORLD.npz REPEATS``; prints one JSON
+(GPL, never a dependency of ours), so this file imports nothing of our package: only numpy,
+coverage_control and `timing` beside it (standard library only; as a script, its folder is on
+``sys.path``). Usage: ``python coveragecontrol_timing.py WORLD.npz REPEATS``; prints one JSON
 object. The world file holds ``density`` (nx, ny) float32 with i along x, as CoverageControl's
 ``WorldIDF`` takes it, ``positions`` (N, 2) and ``actions`` (T, N, 2) velocities (its time step
 is 1, so a velocity is the displacement of one step).
@@ -17,21 +18,10 @@ Timed, each the median of REPEATS runs after one warm-up run:
 """
 
 import json
-import statistics
 import sys
-import time
 
 import numpy as np
-
-
-def _median_seconds(task, repeats):
-    task()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        task()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from timing import median_seconds
 
 
 def main(path, repeats):
@@ -51,9 +41,9 @@ def main(path, repeats):
             env.ComputeVoronoiCells()
 
     result = {
-        "step_ms": 1e3 * _median_seconds(steps, repeats) / len(actions),
-        "voronoi_ms": 1e3 * _median_seconds(env.ComputeVoronoiCells, repeats),
-        "near_optimal_cvt_s": _median_seconds(lambda: NearOptimalCVT(params, env), max(1, repeats // 2)),
+        "step_ms": 1e3 * median_seconds(steps, repeats) / len(actions),
+        "voronoi_ms": 1e3 * median_seconds(env.ComputeVoronoiCells, repeats),
+        "near_optimal_cvt_s": median_seconds(lambda: NearOptimalCVT(params, env), max(1, repeats // 2)),
         "parameters": {"world": params.pWorldMapSize, "robots": params.pNumRobots,
                        "lloyd_tries": params.pLloydNumTries, "lloyd_iterations": params.pLloydMaxIterations},
     }

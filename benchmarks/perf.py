@@ -9,12 +9,12 @@ from __future__ import annotations
 import argparse
 import functools
 import statistics
-import time
 from typing import Callable
 
 import numpy as np
 
 from benchmarks import coveragecontrol_speed
+from benchmarks.timing import median_seconds
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, row_tables
 from coverage_env.domain import Domain
@@ -30,17 +30,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--coveragecontrol-python", default=None, metavar="PYTHON",
                         help="the Python of an environment with coverage-control==1.3.1: adds the figures "
                              f"{', '.join(REFERENCE_FIGURES)} (benchmarks/coveragecontrol_speed.py)")
-
-
-def median_seconds(task: Callable[[], object], repeats: int) -> float:
-    """Median wall time of `task` over `repeats` runs, after one warm-up run."""
-    task()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        task()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def env_steps_per_second(repeats: int) -> tuple[float, str]:

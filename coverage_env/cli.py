@@ -242,13 +242,10 @@ def _checked_by(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[
         except ValueError as error:
             # Only the field's own rule is checked here: a rule that names another field ties the
             # two, and is checked when `dataclass_from_arguments` builds the whole dataclass.
-            # The message is "Cls.name=value: reason", or "Cls: reason" naming the field (as
-            # RLConfig's "RLConfig: invalid name=value").
             field, _, reason = str(error).partition(": ")
             others = [other for other in _field_names(cls) if other != name]
-            own = (field.startswith(f"{cls.__name__}.{name}=")
-                   or (field == cls.__name__ and re.search(rf"\b{name}\b", reason) is not None))
-            if own and not any(re.search(rf"\b{other}\b", reason) for other in others):
+            if field.startswith(f"{cls.__name__}.{name}=") and not any(re.search(rf"\b{other}\b", reason)
+                                                                     for other in others):
                 raise argparse.ArgumentTypeError(str(error)) from None
         return value
 

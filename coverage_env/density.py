@@ -137,14 +137,14 @@ def row_tables(phi: np.ndarray, domain: Domain) -> np.ndarray:
     one row to the next, reads memory that neighbours what it read on the row before.
     """
     phi = np.ascontiguousarray(phi, dtype=np.float64)
-    tables = np.empty(table_shape(*phi.shape))
+    tables = zero_row_tables(1, *phi.shape)[0]
     _fill_tables(phi, _pixel_moments(domain.origin[1], domain.resolution, phi.shape[1]), tables)
     return tables
 
 
 def zero_row_tables(count: int, nx: int, ny: int) -> np.ndarray:
-    """(count, *table_shape(nx, ny)) row tables of a zero raster, end marked as `row_tables` marks
-    it: room to fill with `row_tables` in place."""
+    """(count, *table_shape(nx, ny)) row tables of a zero raster, the entries past edge ny NaN (the
+    raster-end mark of `row_tables`): room to fill with `row_tables` in place."""
     tables = np.zeros((count, *table_shape(nx, ny)))
     tables[:, -1, :, ny % TABLE_BLOCK + 1:] = np.nan
     return tables
@@ -171,7 +171,6 @@ def _pixel_moments(y0: float, h: float, ny: int) -> np.ndarray:
 @numba.njit(cache=True)
 def _fill_tables(phi, moments, tables):
     nx, ny = phi.shape
-    tables[-1] = np.nan
     for k in range(nx):
         f0 = f1 = f2 = 0.0
         for j in range(ny + 1):

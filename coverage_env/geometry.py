@@ -495,7 +495,7 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, squar
     if graph:
         _link_coincident(owner, adjacency)
     acc = np.zeros((n, _COLUMNS))
-    _integrate_rows(p, table, x0, y0, box[3], h, radius, *cells, 0, nx, acc, True, square)
+    _integrate_rows(p, table, x0, y0, h, radius, *cells, 0, nx, acc, True, square)
     _finish(p, h, radius, acc, out)
 
 
@@ -515,7 +515,7 @@ def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
         for i in range(n):
             _cell(i, p, nx, box, h, False, owner, work, cells, scratch)
         acc[:] = 0.0
-        _integrate_rows(p, table, x0, y0, box[3], h, np.inf, *cells, 0, nx, acc, False)
+        _integrate_rows(p, table, x0, y0, h, np.inf, *cells, 0, nx, acc, False)
         _finish(p, h, np.inf, acc, out)
         step = 0.0
         for i in range(n):
@@ -548,7 +548,7 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     chunks = max(1, min(threads, nx))
     partial = np.zeros((chunks, n, _COLUMNS))
     for c in numba.prange(chunks):
-        _integrate_rows(p, table, x0, y0, box[3], h, radius, *cells, c * nx // chunks, (c + 1) * nx // chunks,
+        _integrate_rows(p, table, x0, y0, h, radius, *cells, c * nx // chunks, (c + 1) * nx // chunks,
                         partial[c], True, square)
     _finish(p, h, radius, partial.sum(axis=0), out)
 
@@ -589,15 +589,16 @@ def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
 
 
 @numba.njit(cache=True)
-def _integrate_rows(p, table, x0, y0, y1, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
+def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
                     row_stop, acc, with_cost=True, square=False):
     """Add the moments of every cell over rows [row_start, row_stop) to `acc`, cell by cell (the
     costs only `with_cost`); the sensor is the disk of `radius`, or with `square` the square of
     half side `radius`."""
     inv_h = 1.0 / h
     limited = radius < np.inf
-    last_edge = _raster_shape(table)[1]
+    last_edge = _raster_shape(table)[1]  # ny
     last = last_edge - 1
+    y1 = y0 + last_edge * h
     row_variance = h * h / 12.0
     for i in range(p.shape[0]):
         px = p[i, 0]

@@ -144,19 +144,23 @@ class RLConfig:
     """torch CPU threads (None: torch's default)."""
 
     def __post_init__(self) -> None:
+        positive, finite, fraction = "must be >= 1", "must be a finite number > 0", "must be in (0, 1]"
         checks = {
-            "num_envs": self.num_envs >= 1, "iterations": self.iterations >= 1, "epochs": self.epochs >= 1,
-            "minibatch": self.minibatch >= 1, "lr": 0 < self.lr < math.inf, "critic_lr": 0 < self.critic_lr < math.inf,
-            "gamma": 0 < self.gamma <= 1, "lmbda": 0 <= self.lmbda <= 1, "clip_epsilon": self.clip_epsilon > 0,
-            "init_std": 0 < self.init_std < math.inf, "reward_scale": 0 < self.reward_scale < math.inf,
-            "bc_coef": 0 <= self.bc_coef < math.inf, "bc_decay": 0 < self.bc_decay <= 1,
-            "eval_every": self.eval_every >= 1, "state_every": self.state_every >= 1,
-            "reward_mode": self.reward_mode in ("delta", "coverage"),
-            "minutes": self.minutes is None or 0 < self.minutes < math.inf,
+            "num_envs": (self.num_envs >= 1, positive), "iterations": (self.iterations >= 1, positive),
+            "epochs": (self.epochs >= 1, positive), "minibatch": (self.minibatch >= 1, positive),
+            "lr": (0 < self.lr < math.inf, finite), "critic_lr": (0 < self.critic_lr < math.inf, finite),
+            "gamma": (0 < self.gamma <= 1, fraction), "lmbda": (0 <= self.lmbda <= 1, "must be in [0, 1]"),
+            "clip_epsilon": (self.clip_epsilon > 0, "must be > 0"), "init_std": (0 < self.init_std < math.inf, finite),
+            "reward_scale": (0 < self.reward_scale < math.inf, finite),
+            "bc_coef": (0 <= self.bc_coef < math.inf, "must be a finite number >= 0"),
+            "bc_decay": (0 < self.bc_decay <= 1, fraction),
+            "eval_every": (self.eval_every >= 1, positive), "state_every": (self.state_every >= 1, positive),
+            "reward_mode": (self.reward_mode in ("delta", "coverage"), "must be 'delta' or 'coverage'"),
+            "minutes": (self.minutes is None or 0 < self.minutes < math.inf, "must be None or a finite number > 0"),
         }
-        bad = [name for name, ok in checks.items() if not ok]
-        if bad:
-            raise ValueError(f"RLConfig: invalid {', '.join(f'{name}={getattr(self, name)!r}' for name in bad)}")
+        for name, (ok, why) in checks.items():
+            if not ok:
+                raise ValueError(f"RLConfig.{name}={getattr(self, name)!r}: {why}")
         self.validation_seeds = tuple(int(v) for v in self.validation_seeds)
 
 

@@ -225,7 +225,7 @@ def test_field_metadata_gives_aliases_types_and_choices():
 
         def __post_init__(self) -> None:
             if not 0 < self.rate <= 1:
-                raise ValueError(f"Config: invalid rate={self.rate!r}")
+                raise ValueError(f"Config.rate={self.rate!r}: must be in (0, 1]")
 
     parser = argparse.ArgumentParser()
     group = add_dataclass_arguments(parser, Config, title="config")
