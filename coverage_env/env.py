@@ -290,7 +290,7 @@ class CoverageEnv(ParallelEnv):
         sources, targets = np.nonzero(moments.adjacency[0])
         displacements = positions[targets] - positions[sources]
         starts = np.searchsorted(sources, np.arange(self.config.n_robots + 1)).tolist()
-        names = [self.possible_agents[j] for j in targets.tolist()]
+        names = list(map(self.possible_agents.__getitem__, targets.tolist()))
         masses = moments.mass[0].tolist()
         centroids = moments.centroid[0].copy()
         return {

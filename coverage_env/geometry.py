@@ -231,6 +231,24 @@ def _raster_slots(slots: np.ndarray | None, batch: int, rasters: int) -> np.ndar
     return slots
 
 
+def limit_range(adjacency: np.ndarray, positions: np.ndarray, radius: float, envs: np.ndarray) -> None:
+    """Remove, in place, the edges of the graphs ``adjacency[b]`` (N, N), b in `envs`, between
+    robots of ``positions[b]`` (N, 2) at distance ``||p_i - p_j|| >= radius``."""
+    _limit_range(adjacency, np.ascontiguousarray(positions, dtype=np.float64), float(radius),
+                 np.asarray(envs, dtype=np.int64))
+
+
+@numba.njit(cache=True)
+def _limit_range(adjacency, positions, radius, envs):
+    for b in envs:
+        for i in range(positions.shape[1]):
+            for j in range(positions.shape[1]):
+                if adjacency[b, i, j]:
+                    dx = positions[b, i, 0] - positions[b, j, 0]
+                    dy = positions[b, i, 1] - positions[b, j, 1]
+                    adjacency[b, i, j] = np.sqrt(dx * dx + dy * dy) < radius
+
+
 def edge_list(adjacency: np.ndarray, positions: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """Directed edge index (2, E), both directions, and weights scale·||p_i - p_j|| (E,) of one graph."""
     sources, targets = np.nonzero(adjacency)
@@ -705,14 +723,22 @@ def window_bounds(positions: np.ndarray, origin: tuple[float, float], resolution
     position (``MapUtils::ComputeOffsets``): the grid point nearest p, ± pixels / 2, clipped to
     the raster `shape`."""
     positions = np.asarray(positions, dtype=np.float64)
-    grid = np.floor((positions - np.asarray(origin)) / resolution + 0.5).astype(np.int64)  # std::round, p >= 0
-    half = pixels // 2
     out = np.empty(positions.shape[:-1] + (4,), dtype=np.int64)
-    out[..., 0] = np.clip(grid[..., 0] - half, 0, shape[0])
-    out[..., 1] = np.clip(grid[..., 0] + half, 0, shape[0])
-    out[..., 2] = np.clip(grid[..., 1] - half, 0, shape[1])
-    out[..., 3] = np.clip(grid[..., 1] + half, 0, shape[1])
+    _window_bounds(positions.reshape(-1, 2), float(origin[0]), float(origin[1]), float(resolution), int(pixels),
+                   int(shape[0]), int(shape[1]), out.reshape(-1, 4))
     return out
+
+
+@numba.njit(cache=True)
+def _window_bounds(positions, x0, y0, h, pixels, nx, ny, out):
+    half = pixels // 2
+    for m in range(positions.shape[0]):
+        gx = int(np.floor((positions[m, 0] - x0) / h + 0.5))  # std::round, p >= 0
+        gy = int(np.floor((positions[m, 1] - y0) / h + 0.5))
+        out[m, 0] = min(max(gx - half, 0), nx)
+        out[m, 1] = min(max(gx + half, 0), nx)
+        out[m, 2] = min(max(gy - half, 0), ny)
+        out[m, 3] = min(max(gy + half, 0), ny)
 
 
 def explore(intervals: np.ndarray, counts: np.ndarray, windows: np.ndarray, union: bool = False) -> None:
@@ -781,24 +807,38 @@ def explored_moments(
     batch, n = positions.shape[:2]
     slots = _raster_slots(None, batch, tables.shape[0])
     out = np.zeros((batch, n, 6))
-    threshold = ZERO_MASS_FRACTION * np.asarray(peaks, dtype=np.float64) * resolution**2
+    light = ZERO_MASS_FRACTION * np.asarray(peaks, dtype=np.float64) * resolution**2 / resolution
     arguments = (positions, slots, tables, intervals, counts, np.asarray(unknown, dtype=np.float64), float(origin[0]),
-                 float(origin[1]), float(resolution), bool(own), float(comm_radius), int(window_pixels),
-                 threshold / resolution, out)
+                 float(origin[1]), float(resolution), bool(own), float(comm_radius), int(window_pixels), light, out)
     if batch >= 4:
         _start_threads()
         _explored_batch(*arguments)
     else:
         _explored_serial(*arguments)
-    mass = out[..., _E_MASS] * resolution
-    centroid = positions.copy()
-    heavy = out[..., _E_MASS] >= (threshold / resolution)[slots][:, None]  # the kernel's own test
-    light = ~heavy & (out[..., _E_VERTICES] > 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        weighted = out[..., _E_X:_E_Y + 1] / out[..., _E_MASS, None]
-    centroid[heavy] = weighted[heavy]
-    centroid[light] = out[..., _E_VX:_E_VY + 1][light]
+    mass = np.empty((batch, n))
+    centroid = np.empty((batch, n, 2))
+    _explored_centroids(positions, slots, light, float(resolution), out, mass, centroid)
     return mass, centroid
+
+
+@numba.njit(cache=True)
+def _explored_centroids(positions, slots, light, h, out, mass, centroid):
+    """Mass and centroid from `_explored_cell`'s sums: the moments' centroid where the mass is at
+    least `light` (the kernel's own test), else the polygon's vertex mean, else (an empty cell)
+    the position."""
+    for b in range(positions.shape[0]):
+        for i in range(positions.shape[1]):
+            m = out[b, i, _E_MASS]
+            mass[b, i] = m * h
+            if m >= light[slots[b]]:
+                centroid[b, i, 0] = out[b, i, _E_X] / m
+                centroid[b, i, 1] = out[b, i, _E_Y] / m
+            elif out[b, i, _E_VERTICES] > 0:
+                centroid[b, i, 0] = out[b, i, _E_VX]
+                centroid[b, i, 1] = out[b, i, _E_VY]
+            else:
+                centroid[b, i, 0] = positions[b, i, 0]
+                centroid[b, i, 1] = positions[b, i, 1]
 
 
 @numba.njit(cache=True)

@@ -58,13 +58,14 @@ from __future__ import annotations
 import math
 from typing import Any, Sequence
 
+import numba
 import numpy as np
 
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, normalize, pixel_sums, row_tables, zero_row_tables
 from coverage_env.domain import Domain
 from coverage_env.geometry import (MAP_CHANNELS, CellMoments, cell_moments, edge_list, explore, explored_mask,
-                                   explored_moments, grow_intervals, local_maps, window_bounds)
+                                   explored_moments, grow_intervals, limit_range, local_maps, window_bounds)
 from coverage_env.oracle import Oracle
 
 _START_ATTEMPTS = 1000
@@ -311,8 +312,7 @@ class CoverageSim:
             for name in fresh.__dataclass_fields__:
                 getattr(self.moments, name)[indices] = getattr(fresh, name)
         if math.isfinite(self.config.comm_radius):
-            gaps = np.linalg.norm(self.positions[indices, :, None, :] - self.positions[indices, None, :, :], axis=-1)
-            self.moments.adjacency[indices] &= gaps < self.config.comm_radius
+            limit_range(self.moments.adjacency, self.positions, self.config.comm_radius, indices)
         if self.config.memory:
             self.map_moments = self.local_map_moments()
         reward = self.moments.reward
@@ -338,7 +338,7 @@ class CoverageSim:
             mass, centroid = self.moments.mass, self.moments.centroid
         np.subtract(self.positions, centroid, out=feats[..., :2], casting="same_kind")
         feats[..., 2] = mass
-        return np.clip(feats, low, high, out=feats)
+        return np.minimum(np.maximum(feats, low, out=feats), high, out=feats)
 
     # ------------------------------------------------------------- explored maps
     def _require_memory(self) -> None:
@@ -523,13 +523,21 @@ def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
 def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
     """Scale each finite action (..., 2) down to norm `max_speed` where it is longer (also where
     its norm overflows float64: such an action is first divided by its largest component)."""
-    with np.errstate(over="ignore"):
-        norms = np.hypot(actions[..., 0], actions[..., 1])
-    overflow = np.isinf(norms)
-    if overflow.any():
-        largest = np.abs(actions[overflow]).max(axis=-1, keepdims=True)
-        actions = actions.copy()
-        actions[overflow] /= largest
-        norms[overflow] = np.hypot(actions[overflow][..., 0], actions[overflow][..., 1])
-    scale = np.minimum(1.0, max_speed / np.maximum(norms, 1e-300))
-    return actions * scale[..., None]
+    actions = np.asarray(actions, dtype=np.float64)
+    clipped = np.empty(actions.shape)
+    _clip_speed(np.ascontiguousarray(actions).reshape(-1, 2), float(max_speed), clipped.reshape(-1, 2))
+    return clipped
+
+
+@numba.njit(cache=True)
+def _clip_speed(actions, max_speed, out):
+    for m in range(actions.shape[0]):
+        x, y = actions[m, 0], actions[m, 1]
+        norm = np.hypot(x, y)
+        if np.isinf(norm):
+            largest = max(abs(x), abs(y))
+            x, y = x / largest, y / largest
+            norm = np.hypot(x, y)
+        scale = min(1.0, max_speed / max(norm, 1e-300))
+        out[m, 0] = x * scale
+        out[m, 1] = y * scale
