@@ -24,7 +24,10 @@ key                                     shape             meaning
                                         f32               S = ``obs_map_size``), only for ``obs_mode="maps"``; bounds
                                                           `CoverageSim.map_bounds`, as the PettingZoo env's "maps" Box
 ("robots", "action")                    (B, N, 2) f32     displacement, scaled down to ``max_speed`` by the sim
-("robots", "reward")                    (B, N, 1) f32     the team reward (every robot the same), ``reward_mode``
+("robots", "reward")                    (B, N, 1) f32     the team reward (every robot the same), ``reward_mode``;
+                                                          with ``robot_rewards=True`` robot i's own term of it:
+                                                          -(cost_i(t) - cost_i(t-1)) ("delta") or -cost_i(t)
+                                                          ("coverage"), cost_i = `CellMoments.cost` of its cell
 ("robots", "done"/"terminated"/         (B, N, 1) bool    per robot; robots never fail, so terminated is False
 "truncated")                                              and truncated = done = the episode reached ``max_cycles``
 "done"/"terminated"/"truncated"         (B, 1) bool       the same per environment (what collectors reset on)
@@ -80,17 +83,25 @@ class CoverageTorchRLEnv(EnvBase):
         config: the env config (default the paper's); `fields` replace its fields (e.g. ``reward_mode``).
         num_envs: B.
         area_offsets: also return ("robots", "area_offsets") (costs about a third of a step at B = 256).
+        robot_rewards: make ("robots", "reward") each robot's own term of the team reward instead of
+            the team reward itself: J = -Σ_i cost_i, cost_i = ∫_{V_i} ||p_i - q||² φ(q) dq the cost
+            of robot i's Voronoi cell (`CellMoments.cost`), and robot i is rewarded -cost_i(t)
+            ("coverage") or -(cost_i(t) - cost_i(t-1)) ("delta", the previous costs kept per
+            environment since its reset). Summed over the robots, the team reward (up to float
+            rounding).
         device: torch device of the tensors (the sim runs on the CPU in numpy).
     """
 
     def __init__(self, config: CoverageConfig | None = None, num_envs: int = 1, area_offsets: bool = True,
-                 device: Any = "cpu", **fields: Any) -> None:
+                 robot_rewards: bool = False, device: Any = "cpu", **fields: Any) -> None:
         sim = CoverageSim(config, n_envs=num_envs, **fields)  # builds and checks the config and B
         super().__init__(device=device, batch_size=torch.Size([sim.n_envs]), allow_done_after_reset=False)
         self.sim, self.config = sim, sim.config
         self.num_envs = sim.n_envs
         self.n_robots = sim.config.n_robots
         self.with_area_offsets = bool(area_offsets)
+        self.robot_rewards = bool(robot_rewards)
+        self._costs = np.zeros((self.num_envs, self.n_robots))  # robot_rewards: the cell costs of the last reset or step
         self.with_maps = sim.config.obs_mode == "maps"
         x0, y0, x1, y1 = self.sim.domain.bounds
         self.position_scale = float(max(x1 - x0, y1 - y0))
@@ -171,6 +182,8 @@ class CoverageTorchRLEnv(EnvBase):
             self.sim.reset(seeds=seeds, env_indices=indices)
             for i in indices:
                 self._next_seeds[i] = None
+            if self.robot_rewards:
+                self._costs[indices] = self.sim.moments.cost[indices]
         return self._observation(np.zeros(self.num_envs, dtype=bool))
 
     def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray | None:
@@ -189,12 +202,23 @@ class CoverageTorchRLEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get((GROUP, "action"))
         rewards = self.sim.step(action.detach().cpu().numpy())  # validates (finite, shape) and clips the speed
+        if self.robot_rewards:
+            rewards = self._robot_rewards()
         return self._observation(self.sim.truncated(), rewards.astype(np.float32))
+
+    def _robot_rewards(self) -> np.ndarray:
+        """(B, N) each robot's term of the team reward of the step just taken (see ``robot_rewards``);
+        keeps the new cell costs for the next step."""
+        cost = self.sim.moments.cost
+        rewards = self._costs - cost if self.config.reward_mode == "delta" else -cost
+        self._costs = cost.copy()
+        return rewards
 
     def _observation(self, done: np.ndarray, rewards: np.ndarray | None = None) -> TensorDictBase:
         """The tensordict of the sim's current state: `done` (B,) bool is the episode-end flag,
-        `rewards` (B,) float32 the team rewards of a step (None at reset: no reward entry). No
-        tensor shares memory with the sim (its arrays are copied where the sim writes into them later)."""
+        `rewards` (B,) float32 the team rewards of a step, or (B, N) the robots' own (None at reset:
+        no reward entry). No tensor shares memory with the sim (its arrays are copied where the sim
+        writes into them later)."""
         b, n, sim = self.num_envs, self.n_robots, self.sim
         features = sim.features()
         done_robots = np.repeat(done, n).reshape(b, n, 1)
@@ -207,7 +231,8 @@ class CoverageTorchRLEnv(EnvBase):
         group["terminated"] = torch.zeros(b, n, 1, dtype=torch.bool)
         group["truncated"] = torch.from_numpy(done_robots.copy())
         if rewards is not None:
-            group["reward"] = torch.from_numpy(np.repeat(rewards, n).reshape(b, n, 1))
+            per_robot = rewards if rewards.ndim == 2 else np.repeat(rewards, n)
+            group["reward"] = torch.from_numpy(per_robot.reshape(b, n, 1))
         state = np.concatenate(
             [sim.positions.reshape(b, -1) / self.position_scale, features.reshape(b, -1),
              (sim.steps / self.config.max_cycles)[:, None], sim.reward[:, None] / STATE_J_SCALE,

@@ -263,7 +263,8 @@ def _sweep_gains(args: argparse.Namespace, command: str) -> None:
 RL_GROUPS = (
     ("budget and batches", ("num_envs", "iterations", "minutes", "epochs", "minibatch", "actor_full_batch")),
     ("PPO", ("lr", "critic_lr", "gamma", "lmbda", "clip_epsilon", "entropy_coef", "critic_coef", "max_grad_norm",
-             "init_std", "reward_mode", "reward_scale", "critic_hidden", "critic_warmup", "bc_coef", "bc_decay")),
+             "init_std", "reward_mode", "credit", "reward_scale", "critic_hidden", "critic_warmup", "bc_coef",
+             "bc_decay")),
     ("seeds, validation, state file, threads", ("first_seed", "eval_every", "seed", "state_every", "threads")),
 )
 

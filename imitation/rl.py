@@ -20,14 +20,25 @@ Algorithm (TorchRL's pieces: `coverage_env.torchrl_env.CoverageTorchRLEnv`, `Pro
   bias times g, `fold_gain`): the model with gain 1 is then exactly the imitation policy at gain g.
 * **Critic** (centralized): an MLP over the env's global "state" (positions, features, t / T, J,
   and the density's mixture parameters: privileged, used in training only), one value per
-  environment shared by its robots (the team reward). Without the density the critic cannot
-  tell a good episode from a lucky one (docs/rl.md compares the two). A first `critic_warmup`
-  iterations update the critic only, so that a fine-tuned actor is not moved by a random critic.
+  environment shared by its robots (the team reward); with ``credit="robot"`` N outputs, output
+  i robot i's value (the state lists the robots in their order), so GAE runs per robot. Without
+  the density the critic cannot tell a good episode from a lucky one (docs/rl.md compares the
+  two). A first `critic_warmup` iterations update the critic only, so that a fine-tuned actor is
+  not moved by a random critic.
 * **Reward**: delta J (``reward_mode="delta"``) with γ = 1: the return from t = 0 is
   J(p_T) − J(p_0), the evaluation's final J up to a constant the policy cannot change, so PPO
   optimizes the quantity we measure. The horizon T is part of the task (the state holds t / T), so
   the last step of an episode is treated as terminal in GAE (no bootstrap past T). Rewards are
-  multiplied by `reward_scale` for the critic.
+  multiplied by `reward_scale` for the critic. Every robot gets all of it unless ``credit="robot"``.
+* **Credit** (`credit`): "team" gives every robot the team reward. "robot" gives robot i its own
+  term of it (`CoverageTorchRLEnv(robot_rewards=True)`), −(cost_i(p_t) − cost_i(p_{t−1})) (or
+  −cost_i(p_t) for "coverage"), cost_i = ∫_{V_i} ‖p_i − q‖² φ(q) dq the cost of its Voronoi cell
+  (J = −Σ_i cost_i), with the per-robot critic. Summed over the robots these are the team reward,
+  but robot i's advantage then carries the exploration noise of its own move and its neighbours'
+  (the robots whose moves change its cell) instead of that of all N robots: lower variance. It is
+  biased: robot i's move also changes its neighbours' cell costs (their shared boundaries move),
+  and that part of the move's effect on J is credited to the neighbours, not to i, so a move that
+  hands cost to a neighbour looks better to i than it is for the team.
 * PPO: GAE(γ, λ), clipped surrogate, entropy bonus, value loss, gradient-norm clipping (actor and
   critic separately), linear learning-rate decay to 0 over the budget (iterations or minutes,
   whichever ends first), an optional behaviour-cloning term ``bc_coef · ‖m − m_init‖²`` to the
@@ -120,6 +131,11 @@ class RLConfig:
     reward_mode: str = field(default="delta", metadata={"choices": ("delta", "coverage")})
     """The env's reward (`CoverageConfig.reward_mode`): "delta", J(p_t) - J(p_{t-1}), whose return
     with γ = 1 is the final J up to a constant; or "coverage", J(p_t) each step."""
+    credit: str = field(default="team", metadata={"choices": ("team", "robot")})
+    """Credit assignment: "team", every robot gets the team reward and the critic gives one value
+    per environment; or "robot", robot i gets its own Voronoi cell's term of the reward (with
+    "delta", minus the change of its cell's cost) and the critic one value per robot, so GAE runs
+    per robot. Lower variance, but biased (see imitation.rl's doc)."""
     reward_scale: float = field(default=0.1, metadata={"type": positive_float})
     """Factor on the rewards the critic and GAE see."""
     critic_hidden: int = field(default=256, metadata={"type": positive_int})
@@ -156,6 +172,7 @@ class RLConfig:
             "bc_decay": (0 < self.bc_decay <= 1, fraction),
             "eval_every": (self.eval_every >= 1, positive), "state_every": (self.state_every >= 1, positive),
             "reward_mode": (self.reward_mode in ("delta", "coverage"), "must be 'delta' or 'coverage'"),
+            "credit": (self.credit in ("team", "robot"), "must be 'team' or 'robot'"),
             "minutes": (self.minutes is None or 0 < self.minutes < math.inf, "must be None or a finite number > 0"),
         }
         for name, (ok, why) in checks.items():
@@ -217,17 +234,21 @@ class GNNActorNet(nn.Module):
 
 
 class StateCritic(nn.Module):
-    """Centralized critic: MLP over the global state (..., S) -> the team value, copied to every robot
-    (..., N, 1)."""
+    """Centralized critic: MLP over the global state (..., S) -> (..., N, 1): the team value copied
+    to every robot, or with `per_robot` N outputs, output i robot i's value (the state lists the
+    robots in their order)."""
 
-    def __init__(self, state_size: int, n_robots: int, hidden: int = 256) -> None:
+    def __init__(self, state_size: int, n_robots: int, hidden: int = 256, per_robot: bool = False) -> None:
         super().__init__()
         self.n_robots = n_robots
+        self.per_robot = per_robot
         self.net = nn.Sequential(nn.Linear(state_size, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
-                                 nn.Linear(hidden, 1))
+                                 nn.Linear(hidden, n_robots if per_robot else 1))
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         value = self.net(state)
+        if self.per_robot:
+            return value.unsqueeze(-1)
         return value.unsqueeze(-2).expand(*value.shape[:-1], self.n_robots, 1)
 
 
@@ -252,7 +273,7 @@ def _modules(model: CoverageGNN, env: Any, config: RLConfig):
     actor = ProbabilisticActor(module, in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "action")],
                                distribution_class=IndependentNormal, return_log_prob=True,
                                log_prob_key=(GROUP, "sample_log_prob"))
-    critic_net = StateCritic(env.state_size, env.n_robots, config.critic_hidden)
+    critic_net = StateCritic(env.state_size, env.n_robots, config.critic_hidden, per_robot=config.credit == "robot")
     critic = TensorDictModule(critic_net, in_keys=["state"], out_keys=[(GROUP, "state_value")])
     return net, actor, critic_net, critic
 
@@ -291,7 +312,8 @@ def train_ppo(
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     env_config = env_config.replace(reward_mode=config.reward_mode)
-    env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets)
+    env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
+                             robot_rewards=config.credit == "robot")
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)

@@ -1,5 +1,5 @@
 """PPO (`imitation.rl`): a short run improves a deliberately weakened policy, metadata and
-weights-only loading, resume after SIGKILL, refusal of a diverged run."""
+weights-only loading, per-robot credit, resume after SIGKILL, refusal of a diverged run."""
 
 from __future__ import annotations
 
@@ -62,6 +62,35 @@ def test_short_fine_tuning_improves_a_weakened_policy(tmp_path):
     model, metadata = load_checkpoint(path, expected_config=SHORT)  # torch.load(weights_only=True)
     assert metadata["action_gain"] == 1.0 and metadata["training"]["num_envs"] == 32
     assert GNNPolicy.from_checkpoint(path).action_gain == 1.0
+
+
+def test_robot_credit_run_has_a_per_robot_critic(tmp_path):
+    """A tiny run with credit="robot" writes a checkpoint that loads with weights_only, and its
+    critic (from the state file) gives each robot its own value."""
+    from coverage_env.torchrl_env import CoverageTorchRLEnv
+    from imitation.rl import StateCritic
+    from policies.gnn import CoverageGNN, GNNConfig
+
+    env_config = CoverageConfig(max_cycles=8)
+    torch.manual_seed(0)
+    config = RLConfig(num_envs=4, iterations=2, minibatch=16, epochs=2, credit="robot", eval_every=2,
+                      validation_seeds=(2_000_000, 4), threads=1)
+    state_path = tmp_path / "rl.state.pt"
+    result = train_ppo(CoverageGNN(GNNConfig(k_hops=2)), env_config, config, state_path=state_path,
+                       levels={"Lloyd": 0.0}, progress=False)
+    assert [row["iteration"] for row in result.history] == [0, 1, 2]
+    path = save_checkpoint(tmp_path / "rl.pt", result.model,
+                           rl_metadata(env_config, result, config, "test", None, None, 1.0))
+    _, metadata = load_checkpoint(path, expected_config=env_config)  # torch.load(weights_only=True)
+    assert metadata["training"]["credit"] == "robot"
+    env = CoverageTorchRLEnv(env_config, num_envs=2)
+    critic = StateCritic(env.state_size, env.n_robots, config.critic_hidden, per_robot=True)
+    critic.load_state_dict(torch.load(state_path, weights_only=True)["critic"])
+    values = critic(env.reset_with_seeds([2_000_000, 2_000_001])["state"])
+    assert values.shape == (2, env.n_robots, 1)
+    assert len(torch.unique(values[0])) == env.n_robots
+    with pytest.raises(ValueError, match="RLConfig.credit='robots': must be 'team' or 'robot'"):
+        RLConfig(credit="robots")
 
 
 def test_diverging_run_raises(tmp_path):

@@ -33,6 +33,10 @@ OLD_DEFAULTS = {
     "validation_seeds": (2000000, 256), "eval_every": 5, "state_every": 1, "seed": 0, "threads": None,
 }
 
+#: RLConfig fields added after the hand-written parser, at their defaults (which do what the old
+#: runs did).
+ADDED_DEFAULTS = {"credit": "team"}
+
 #: The shipped RL checkpoints' recorded commands -> the RLConfig the old parser built, as changes
 #: to OLD_DEFAULTS (captured by running the old parser on these command lines).
 CHECKPOINTS = {
@@ -134,7 +138,7 @@ def test_every_shipped_rl_checkpoint_command_parses_to_its_old_config(tmp_path, 
     for name, command in commands.items():
         argv = shlex.split(command)[4:]
         config = dataclasses.asdict(_rl_config(_parse(argv, tmp_path, monkeypatch)))
-        assert config == {**OLD_DEFAULTS, **CHECKPOINTS[name]}, name
+        assert config == {**OLD_DEFAULTS, **ADDED_DEFAULTS, **CHECKPOINTS[name]}, name
         # The run's own record of its config agrees ("iterations" there counts the validation rows).
         training = load_checkpoint(ROOT / "policies" / "checkpoints" / f"{name}.pt")[1]["training"]
         recorded = {key: tuple(value) if isinstance(value, list) else value for key, value in training.items()
@@ -146,7 +150,7 @@ def test_every_shipped_rl_checkpoint_command_parses_to_its_old_config(tmp_path, 
 def test_recorded_commands_parse_to_the_old_config(name, tmp_path, monkeypatch):
     line, changes = RECORDED[name]
     args = _parse(shlex.split(line), tmp_path, monkeypatch)
-    assert dataclasses.asdict(_rl_config(args)) == {**OLD_DEFAULTS, **changes}
+    assert dataclasses.asdict(_rl_config(args)) == {**OLD_DEFAULTS, **ADDED_DEFAULTS, **changes}
     if "--init" not in line:  # from scratch: the old parser's GNNConfig(k_hops=2) and env config
         architecture, env_config = _rl_from_scratch(args)
         assert architecture == GNNConfig(k_hops=2, area_offsets=False)
@@ -160,8 +164,9 @@ def test_old_spellings_are_aliases_of_the_field_options(tmp_path, monkeypatch):
     assert old == new == RLConfig(clip_epsilon=0.3, entropy_coef=0.02)
     # Fields the old parser had no option for are options now, with RLConfig's defaults.
     args = _parse(["--out", "m.pt", "--critic-coef", "0.5", "--max-grad-norm", "2", "--critic-hidden", "64",
-                   "--state-every", "3", "--no-actor-full-batch"], tmp_path, monkeypatch)
-    assert _rl_config(args) == RLConfig(critic_coef=0.5, max_grad_norm=2.0, critic_hidden=64, state_every=3)
+                   "--state-every", "3", "--no-actor-full-batch", "--credit", "robot"], tmp_path, monkeypatch)
+    assert _rl_config(args) == RLConfig(critic_coef=0.5, max_grad_norm=2.0, critic_hidden=64, state_every=3,
+                                        credit="robot")
 
 
 def test_every_default_and_help_comes_from_rlconfig(tmp_path, monkeypatch, capsys):
@@ -194,6 +199,7 @@ def test_every_default_and_help_comes_from_rlconfig(tmp_path, monkeypatch, capsy
     (["--minutes", "0"], "--minutes"), (["--iterations", "x"], "--iterations"),
     (["--validation-episodes", "0"], "--validation-episodes"), (["--k-hops", "-1"], "--k-hops"),
     (["--max-cycles", "0"], "--max-cycles"), (["--critic-hidden", "0"], "--critic-hidden"),
+    (["--credit", "x"], "--credit"),
 ])
 def test_a_bad_value_is_argparses_error_naming_the_option(argv, option, tmp_path, monkeypatch, capsys):
     with pytest.raises(SystemExit) as exit_:

@@ -1,5 +1,5 @@
 """The batched TorchRL env (`coverage_env.torchrl_env`): specs, bit-for-bit agreement with single
-envs, map observations, partial reset, seeding and auto-reset in a collector."""
+envs, map observations, partial reset, seeding, auto-reset in a collector, and per-robot rewards."""
 
 from __future__ import annotations
 
@@ -196,3 +196,40 @@ def test_bad_actions_are_refused():
     td[GROUP, "action"] = torch.full((2, CONFIG.n_robots, 2), float("nan"))
     with pytest.raises(ValueError, match="not finite"):
         env.step(td)
+
+
+@pytest.mark.parametrize("reward_mode", ["delta", "coverage"])
+def test_robot_rewards_are_each_cells_term_and_sum_to_the_team_reward(reward_mode):
+    """With ``robot_rewards=True`` robot i's reward is its own cell's term (-(cost_i(t) - cost_i(t-1))
+    or -cost_i(t)), also after a partial reset, and the robots' rewards sum to the team reward of the
+    default env stepped alike."""
+    config = CONFIG.replace(reward_mode=reward_mode)
+    robots = CoverageTorchRLEnv(config, num_envs=3, robot_rewards=True)
+    check_env_specs(robots, seed=0)
+    team = CoverageTorchRLEnv(config, num_envs=3)
+    robots.set_seed(11)
+    team.set_seed(11)
+    td, td_team = robots.reset(), team.reset()
+    previous = team.sim.moments.cost.copy()
+    rng = np.random.default_rng(2)
+    for t in range(5):
+        if t == 3:  # env 1 starts its next episode: its next delta is from the new start
+            mask = torch.tensor([[False], [True], [False]])
+            td, td_team = robots.reset(td.clone().set("_reset", mask)), team.reset(td_team.clone().set("_reset", mask))
+            previous[1] = team.sim.moments.cost[1]
+        actions = torch.from_numpy(rng.uniform(-1.5, 1.5, size=(3, config.n_robots, 2)).astype(np.float32))
+        td[GROUP, "action"], td_team[GROUP, "action"] = actions, actions.clone()
+        out, out_team = robots.step(td)["next"], team.step(td_team)["next"]
+        assert torch.equal(out["positions"], out_team["positions"])
+        cost = team.sim.moments.cost
+        expected = previous - cost if reward_mode == "delta" else -cost
+        reward = out[GROUP, "reward"]
+        assert reward.shape == (3, config.n_robots, 1) and reward.dtype == torch.float32
+        assert torch.equal(reward[..., 0], torch.from_numpy(expected.astype(np.float32)))
+        total = reward[..., 0].double().sum(-1)
+        team_reward = out_team[GROUP, "reward"][:, 0, 0].double()
+        tolerance = 4 * config.n_robots * np.finfo(np.float32).eps * reward.abs().max().item()
+        np.testing.assert_allclose(total.numpy(), team_reward.numpy(), rtol=1e-6, atol=tolerance)
+        np.testing.assert_allclose(expected.sum(-1), team.sim.rewards(), rtol=0, atol=1e-9)
+        previous = cost.copy()
+        td, td_team = out.clone(), out_team.clone()
