@@ -8,11 +8,19 @@ the paper config from identical starts; prints the table and, per GNN, the share
 fraction of the Lloyd -> expert gap in final J it closes (of the means and of the medians), each
 with a 95 % confidence interval from a paired bootstrap over the episodes; writes the results
 (`comparison.json` among them), the figures and a picture of one episode of each controller.
+
+To choose between models (e.g. an RL run's checkpoint against the shipped one), ``--controllers``
+keeps some of the shipped GNNs (Lloyd and the expert always run), ``--checkpoint NAME=PATH`` adds
+a checkpoint of the paper config as controller NAME (with its recorded action gain), and
+``--versus NAME`` adds to every other learned controller the paired difference of its mean final J
+and NAME's, with its 95 % interval. Choose on validation seeds (`coverage_env.seeds.VALIDATION`),
+and report the chosen model on held-out ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +40,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller (default 100)")
     parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first, help="seed of the first episode")
     parser.add_argument("--out", type=output_folder, default=Path("runs/main"), help="output folder")
+    parser.add_argument("--controllers", nargs="+", metavar="NAME", choices=SHIPPED,
+                        help="the shipped GNNs to evaluate (default all); Lloyd and the expert always run")
+    parser.add_argument("--checkpoint", action="append", default=[], type=_named_checkpoint, metavar="NAME=PATH",
+                        help="also evaluate this checkpoint as controller NAME (repeatable)")
+    parser.add_argument("--versus", metavar="NAME",
+                        help="add each learned controller's paired difference in mean final J to controller NAME's")
+
+
+#: The shipped GNNs of the main job, by their row names.
+SHIPPED = ("GNN (K=2)", "GNN (K=2, DAgger)", "GNN (K=2, area offsets)", "GNN (K=2, area offsets, DAgger)",
+           "GNN (K=2, RL)", "GNN (K=2, area offsets, RL)")
+
+
+def _named_checkpoint(text: str) -> tuple[str, Path]:
+    name, separator, path = text.partition("=")
+    if not separator or not name or not path:
+        raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
+    if name in SHIPPED or name in ("Lloyd", "Expert"):
+        raise argparse.ArgumentTypeError(f"{name!r} is already a controller of the main job; choose another name")
+    if not Path(path).is_file():
+        raise argparse.ArgumentTypeError(f"no checkpoint file {path!r}")
+    return name, Path(path)
 
 
 def controllers() -> dict:
@@ -52,18 +82,37 @@ def controllers() -> dict:
 
 
 def run(args: argparse.Namespace) -> None:
+    from policies.gnn import GNNPolicy
+
     config = CoverageConfig()
     seeds = range(args.first_seed, args.first_seed + args.trials)
-    policies = controllers()
+    names = [name for name, _ in args.checkpoint]
+    if len(set(names)) < len(names):
+        raise SystemExit(f"--checkpoint names must differ, got {names}")
+    kept = [name for name in SHIPPED if not args.controllers or name in args.controllers]
+    if args.versus is not None and args.versus not in ["Lloyd", *kept, *names, "Expert"]:
+        raise SystemExit(f"--versus {args.versus!r} is not among the controllers: Lloyd, {', '.join(kept + names)}, Expert")
+    shipped = controllers()
+    learned = {name: policy for name, policy in shipped.items()
+               if name in kept}
+    learned.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
+    policies = {"Lloyd": shipped["Lloyd"], **learned, "Expert": shipped["Expert"]}
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
-    comparison = compare_to_baselines(results)
+    comparison = compare_to_baselines(results, versus=args.versus)
     for name, row in comparison.items():
         print(f"{name}: beats Lloyd in {_percent(row, 'beats_lloyd', 0)} of episodes; closes "
               f"{_percent(row, 'gap_closed_mean', 1)} of the mean and {_percent(row, 'gap_closed_median', 1)} "
-              f"of the median Lloyd -> expert gap (95 % bootstrap intervals)")
+              f"of the median Lloyd -> expert gap (95 % bootstrap intervals)"
+              + (f"; mean J minus {args.versus}'s: {_difference(row)}" if "versus" in row else ""))
     write_json_atomic(args.out / "comparison.json", comparison)
-    command = f"python -m benchmarks main --trials {args.trials} --first-seed {args.first_seed} --out {args.out}"
+    parts = ["python -m benchmarks main", f"--trials {args.trials}", f"--first-seed {args.first_seed}", f"--out {args.out}"]
+    if args.controllers:
+        parts.append(f"--controllers {shlex.join(args.controllers)}")
+    parts += [f"--checkpoint {shlex.quote(f'{name}={path}')}" for name, path in args.checkpoint]
+    if args.versus:
+        parts.append(f"--versus {shlex.quote(args.versus)}")
+    command = " ".join(parts)
     (args.out / "results.md").write_text(results_markdown(results, comparison, seeds, command))
     picture = args.out / "episode.png"
     draw_episode(policies, config, args.first_seed, picture)
@@ -79,26 +128,31 @@ def results_markdown(results: dict, comparison: dict, seeds: range, command: str
     """The main job's table as Markdown: per controller mean / median final J, peaks covered, and
     for the learned ones the share of episodes beating Lloyd and the gap closed (mean / median)
     with their 95 % intervals, beside the paper's figures."""
+    versus = next((row["versus"] for row in comparison.values() if "versus" in row), None)
     lines = [f"Paper config, {len(seeds)} episodes (seeds {seeds.start:,}–{seeds.stop - 1:,}); written by `{command}`.",
              "", "| controller | mean J | median J | peaks covered | beats Lloyd | gap closed, mean / median "
-             "| paper: mean J, peaks |", "|---|---:|---:|---:|---:|---:|---:|"]
+             + (f"| mean J − {versus}'s (paired) " if versus else "") + "| paper: mean J, peaks |",
+             "|---|---:|---:|---:|---:|---:|" + ("---:|" if versus else "") + "---:|"]
     for name, result in results.items():
         summary = result.summary()
         row = comparison.get(name)
         beats = _percent(row, "beats_lloyd", 0) if row else ""
         gap = f"{_percent(row, 'gap_closed_mean', 1)} / {_percent(row, 'gap_closed_median', 1)}" if row else ""
+        difference = f"{_difference(row)} | " if row and "versus" in row else ("| " if versus else "")
         lines.append(f"| {name} | {summary['mean_final_reward']:.2f} | {summary['median_final_reward']:.2f} | "
-                     f"{100 * summary['mean_final_peaks_covered']:.1f} % | {beats} | {gap} | "
+                     f"{100 * summary['mean_final_peaks_covered']:.1f} % | {beats} | {gap} | {difference}"
                      f"{PAPER_FIGURES.get(name, '')} |")
     return "\n".join(lines) + "\n"
 
 
-def compare_to_baselines(results: dict, resamples: int = 9999, seed: int = 0) -> dict:
-    """Per learned controller: share of episodes beating Lloyd, and the gap to the expert closed.
+def compare_to_baselines(results: dict, resamples: int = 9999, seed: int = 0, versus: str | None = None) -> dict:
+    """Per learned controller: share of episodes beating Lloyd, and the gap to the expert closed;
+    with `versus` (a controller's name), also ``mean_difference``: the mean over the episodes of
+    its final J minus controller `versus`'s (and ``versus``, that name; not for `versus` itself).
 
     Every figure ``X`` comes with ``X_ci95``, the 95 % percentile interval of `resamples` paired
     bootstrap resamples of the episodes (`scipy.stats.bootstrap`; the same episodes for the
-    controller, Lloyd and the expert in each resample, as they share their starts).
+    controller, Lloyd, the expert and `versus` in each resample, as they share their starts).
     """
     lloyd, expert = results["Lloyd"].final_rewards, results["Expert"].final_rewards
     figures = {"beats_lloyd": _beats_lloyd, "gap_closed_mean": _gap_closed(np.mean),
@@ -107,15 +161,26 @@ def compare_to_baselines(results: dict, resamples: int = 9999, seed: int = 0) ->
     for name, result in results.items():
         if name in ("Lloyd", "Expert"):
             continue
-        episodes = (result.final_rewards, lloyd, expert)
         row = {}
         for figure, statistic in figures.items():
-            row[figure] = float(statistic(*episodes))
-            interval = bootstrap(episodes, statistic, n_resamples=resamples, vectorized=True, paired=True,
-                                 axis=-1, method="percentile", rng=np.random.default_rng(seed)).confidence_interval
-            row[f"{figure}_ci95"] = [float(interval.low), float(interval.high)]
+            _add_figure(row, figure, statistic, (result.final_rewards, lloyd, expert), resamples, seed)
+        if versus is not None and name != versus:
+            row["versus"] = versus
+            _add_figure(row, "mean_difference", _mean_difference,
+                        (result.final_rewards, results[versus].final_rewards), resamples, seed)
         comparison[name] = row
     return comparison
+
+
+def _add_figure(row: dict, figure: str, statistic, episodes: tuple, resamples: int, seed: int) -> None:
+    row[figure] = float(statistic(*episodes))
+    interval = bootstrap(episodes, statistic, n_resamples=resamples, vectorized=True, paired=True, axis=-1,
+                         method="percentile", rng=np.random.default_rng(seed)).confidence_interval
+    row[f"{figure}_ci95"] = [float(interval.low), float(interval.high)]
+
+
+def _mean_difference(final: np.ndarray, other: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(final - other, axis=axis)
 
 
 def _beats_lloyd(final: np.ndarray, lloyd: np.ndarray, expert: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -130,6 +195,11 @@ def _gap_closed(centre):
         return (centre(final, axis=axis) - base) / (centre(expert, axis=axis) - base)
 
     return statistic
+
+
+def _difference(row: dict) -> str:
+    low, high = row["mean_difference_ci95"]
+    return f"{row['mean_difference']:+.2f} [{low:+.2f}, {high:+.2f}]"
 
 
 def _percent(row: dict, figure: str, decimals: int) -> str:

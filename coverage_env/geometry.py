@@ -893,34 +893,43 @@ def _insert(row, counts, k, start, stop, buffer):
 @numba.njit(cache=True, parallel=True)
 def _explored_batch(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
                     light, out):
-    batch, n = positions.shape[0], positions.shape[1]
-    for task in numba.prange(batch * n):
-        b = task // n
-        i = task % n
-        s = i if own else 0
-        _explored_cell(positions[b], i, tables[slots[b]], intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
-                       comm_radius, window_pixels, light[slots[b]], out[b, i])
+    for b in numba.prange(positions.shape[0]):
+        _explored_team(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius,
+                       window_pixels, light, out, b)
 
 
 @numba.njit(cache=True)
 def _explored_serial(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
                      light, out):
     for b in range(positions.shape[0]):
-        for i in range(positions.shape[1]):
-            s = i if own else 0
-            _explored_cell(positions[b], i, tables[slots[b]], intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
-                           comm_radius, window_pixels, light[slots[b]], out[b, i])
+        _explored_team(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius,
+                       window_pixels, light, out, b)
 
 
 @numba.njit(cache=True)
-def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, window_pixels, light, out):
+def _explored_team(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
+                   light, out, b):
+    """`_explored_cell` for every robot of configuration b, sharing one scratch."""
+    n = positions.shape[1]
+    table = tables[slots[b]]
+    shape = _raster_shape(table)
+    work = (np.empty((n, 2)), _cell_arrays(n), np.empty((n, n), dtype=np.bool_), _cell_workspace(n))
+    for i in range(n):
+        s = i if own else 0
+        _explored_cell(positions[b], i, table, shape, intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
+                       comm_radius, window_pixels, light[slots[b]], out[b, i], work)
+
+
+@numba.njit(cache=True)
+def _explored_cell(p, i, table, shape, runs, run_counts, u, x0, y0, h, comm_radius, window_pixels, light, out, work):
     """Moments (mass, x and y moments, per unit row width) of robot i's local Voronoi cell on its
     explored map, into `out`; where the mass is below `light` (per unit row width) also the mean
-    of the cell polygon's vertices and their count."""
+    of the cell polygon's vertices and their count. `shape` is the raster's (nx, ny); `work` the
+    scratch of `_explored_team`."""
     n = p.shape[0]
-    nx, ny = _raster_shape(table)
+    nx, ny = shape
+    sub, all_cells, all_scratch, cell_work = work
     # The robots it knows of: itself and those within the communication range, in index order.
-    sub = np.empty((n, 2))
     m = 0
     rank = 0
     for j in range(n):
@@ -947,10 +956,12 @@ def _explored_cell(p, i, table, runs, run_counts, u, x0, y0, h, comm_radius, win
     wy0 = y0 + iy0 * h
     wy1 = y0 + iy1 * h
     owner = _owners(known)
-    cells = _cell_arrays(m)
-    k_low, k_high, lower, n_lower, upper, n_upper = cells
-    scratch = np.zeros((m, m), dtype=np.bool_)
-    _cell(rank, known, ix1 - ix0, (wx0, wy0, wx1, wy1), h, False, owner, _cell_workspace(m), cells, scratch)
+    k_low, k_high, lower, n_lower, upper, n_upper = all_cells
+    cells = (k_low[:m], k_high[:m], lower[:m], n_lower[:m], upper[:m], n_upper[:m])
+    _reset_cell_arrays(*cells)
+    distance, order, ax, ay, at, bx, by, bt = cell_work
+    _cell(rank, known, ix1 - ix0, (wx0, wy0, wx1, wy1), h, False, owner,
+          (distance[:m], order[:m], ax, ay, at, bx, by, bt), cells, all_scratch[:m, :m])
     inv_h = 1.0 / h
     mass = xm = ym = 0.0
     for k in range(k_low[rank], k_high[rank] + 1):

@@ -384,6 +384,32 @@ def test_cvt_goals_are_the_documented_centroids():
         DecentralizedCVT().reset_batch(CoverageSim(CoverageConfig()))
 
 
+def test_batched_explored_moments_and_graph_equal_single_envs_bit_for_bit():
+    """B = 5 takes the threaded paths of the explored-map moments, one B = 1 sim per env the serial
+    ones; a partial reset of two envs recomputes only theirs."""
+    seeds = [30, 31, 32, 33, 34]
+    batched = CoverageSim(small_cc(), n_envs=5)
+    batched.reset(seeds=seeds)
+    singles = [CoverageSim(small_cc(), n_envs=1) for _ in seeds]
+    for sim, seed in zip(singles, seeds):
+        sim.reset(seeds=[seed])
+    rng = np.random.default_rng(0)
+    for t in range(12):
+        actions = rng.normal(size=(5, 6, 2)) * 3.0
+        batched.step(actions)
+        for b, sim in enumerate(singles):
+            sim.step(actions[b:b + 1])
+        if t == 5:
+            batched.reset(seeds=[40, 41], env_indices=[1, 3])
+            for b, seed in ((1, 40), (3, 41)):
+                singles[b].reset(seeds=[seed])
+        for b, sim in enumerate(singles):
+            assert np.array_equal(batched.map_moments[0][b], sim.map_moments[0][0])
+            assert np.array_equal(batched.map_moments[1][b], sim.map_moments[1][0])
+            assert np.array_equal(batched.moments.adjacency[b], sim.moments.adjacency[0])
+            assert np.array_equal(batched.features()[b], sim.features()[0])
+
+
 def test_clairvoyant_cvt_beats_decentralized_on_a_short_episode():
     costs = {}
     for policy in (ClairvoyantCVT(), DecentralizedCVT(), CentralizedCVT()):

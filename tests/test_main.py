@@ -81,6 +81,43 @@ def test_comparison_intervals_bracket_the_estimate_shrink_with_more_episodes_and
     assert compare_to_baselines(few) == compare_to_baselines(few)
 
 
+def test_versus_gives_the_paired_mean_difference_and_its_interval():
+    rng = np.random.default_rng(2)
+    lloyd = -rng.gamma(2.0, 50.0, size=300)
+    expert = lloyd + 60.0
+    shipped = lloyd + rng.uniform(0.0, 60.0, size=300)
+    results = _results(shipped, lloyd, expert)
+    results["candidate"] = SimpleNamespace(final_rewards=shipped + 2.0 + rng.normal(0.0, 1.0, size=300))
+    comparison = compare_to_baselines(results, versus="GNN")
+    assert "versus" not in comparison["GNN"] and "mean_difference" not in comparison["GNN"]
+    row = comparison["candidate"]
+    assert row["versus"] == "GNN"
+    exact = np.mean(results["candidate"].final_rewards - shipped)
+    assert row["mean_difference"] == pytest.approx(exact)
+    low, high = row["mean_difference_ci95"]
+    assert low < exact < high and 1.7 < low and high < 2.3  # paired: the ±30 J spread between episodes cancels
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--checkpoint", "no-equals-sign"], "expected NAME=PATH"),
+    (["--checkpoint", "Lloyd=policies/checkpoints/paper-k2.pt"], "already a controller"),
+    (["--checkpoint", "mine=does/not/exist.pt"], "no checkpoint file"),
+    (["--controllers", "GNN (K=7)"], "invalid choice"),
+])
+def test_main_refuses_bad_controller_options(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["main", "--trials", "1", *argv])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_main_refuses_an_unknown_versus_and_repeated_names(tmp_path):
+    with pytest.raises(SystemExit, match="not among the controllers"):
+        main(["main", "--trials", "1", "--out", str(tmp_path), "--versus", "GNN (K=7)"])
+    with pytest.raises(SystemExit, match="must differ"):
+        main(["main", "--trials", "1", "--out", str(tmp_path), "--checkpoint", "a=policies/checkpoints/paper-k2.pt",
+              "--checkpoint", "a=policies/checkpoints/paper-k2-dagger.pt"])
+
+
 def _modules_loaded_by(argv: list[str]) -> tuple[str, set[str]]:
     """The help `python -m benchmarks ARGV` prints, and the modules it loads (a fresh interpreter)."""
     script = ("import sys\nfrom benchmarks.__main__ import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n"
