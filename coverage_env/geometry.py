@@ -784,11 +784,12 @@ def explored_moments(
     window_pixels: int = 0,
     *,
     peaks: np.ndarray,
+    slots: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mass and centroid of every robot's Voronoi cell on an explored map.
 
-    The map of robot i in env b is φ (the row tables `tables[b]`, or `tables[0]` for all) on its explored set and
-    ``unknown[b]`` elsewhere. With `own` robot i uses set i of ``intervals[b]`` (its own map),
+    The map of robot i in env b is φ (the row tables ``tables[slots[b]]``; `slots` defaults as in
+    `cell_moments`) on its explored set and ``unknown[b]`` elsewhere. With `own` robot i uses set i of ``intervals[b]`` (its own map),
     otherwise set 0 (one map for all, e.g. the union of the robots' maps).
 
     Robot i's cell is its Voronoi cell among itself and the robots j with ||p_j - p_i|| <
@@ -805,7 +806,7 @@ def explored_moments(
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     batch, n = positions.shape[:2]
-    slots = _raster_slots(None, batch, tables.shape[0])
+    slots = _raster_slots(slots, batch, tables.shape[0])
     out = np.zeros((batch, n, 6))
     light = ZERO_MASS_FRACTION * np.asarray(peaks, dtype=np.float64) * resolution**2 / resolution
     arguments = (positions, slots, tables, intervals, counts, np.asarray(unknown, dtype=np.float64), float(origin[0]),

@@ -314,7 +314,11 @@ class CoverageSim:
         if math.isfinite(self.config.comm_radius):
             limit_range(self.moments.adjacency, self.positions, self.config.comm_radius, indices)
         if self.config.memory:
-            self.map_moments = self.local_map_moments()
+            if len(indices) == self.n_envs or self.map_moments is None:
+                self.map_moments = self.local_map_moments()
+            else:
+                for kept, fresh in zip(self.map_moments, self.local_map_moments(indices)):
+                    kept[indices] = fresh
         reward = self.moments.reward
         broken = ~np.isfinite(reward)
         if broken.any():
@@ -345,14 +349,17 @@ class CoverageSim:
         if not self.config.memory:
             raise RuntimeError("explored maps need CoverageConfig.memory=True")
 
-    def local_map_moments(self) -> tuple[np.ndarray, np.ndarray]:
+    def local_map_moments(self, env_indices: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Mass (B, N) and centroid (B, N, 2) of each robot's local Voronoi cell (robots within
         `comm_radius`, clipped to its `local_map_size` window) on its own explored map:
-        CoverageControl's DecentralizedCVT goal. These are the features with memory."""
+        CoverageControl's DecentralizedCVT goal. These are the features with memory. With
+        `env_indices`, those environments' only (in that order)."""
         self._require_memory()
-        return explored_moments(self.positions, self.tables, self.explored, self.explored_counts, self.unknown_value,
-                                self.domain.origin, self.domain.resolution, True, self.config.comm_radius,
-                                self.local_pixels, peaks=self.peak_density)
+        envs = slice(None) if env_indices is None else np.asarray(env_indices, dtype=np.int64)
+        return explored_moments(self.positions[envs], self.tables, self.explored[envs], self.explored_counts[envs],
+                                self.unknown_value[envs], self.domain.origin, self.domain.resolution, True,
+                                self.config.comm_radius, self.local_pixels, peaks=self.peak_density,
+                                slots=None if env_indices is None else envs)
 
     def union_map_moments(self) -> tuple[np.ndarray, np.ndarray]:
         """Mass (B, N) and centroid (B, N, 2) of each robot's whole Voronoi cell on the union of
