@@ -11,6 +11,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from coverage_env.config import CoverageConfig
+from coverage_env.geometry import neighbour_lists
 from coverage_env.oracle import Oracle
 from coverage_env.sim import CoverageSim
 
@@ -169,7 +170,7 @@ class CoverageEnv(ParallelEnv):
         self.sim.reset(seeds=[seed], positions=positions)
         self.agents = list(self.possible_agents)
         self.trails.clear()
-        self.trails.append(self.positions.copy())
+        self.trails.append(self.positions)
         if self.render_mode == "human":
             self.render()
         return self._observations(), self._infos()
@@ -179,7 +180,7 @@ class CoverageEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         joint = self.validate_actions(actions)
         reward = float(self.sim.step(joint[None])[0])
-        self.trails.append(self.positions.copy())
+        self.trails.append(self.positions)
         truncated = bool(self.sim.truncated()[0])
         agents = self.agents
         observations, infos = self._observations(), self._infos()
@@ -198,10 +199,10 @@ class CoverageEnv(ParallelEnv):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
         if len(actions) == len(self.agents):
             try:
-                raw = [np.asarray(actions[agent]) for agent in self.agents]
-                if all(action.dtype.kind in _NUMERIC_KINDS for action in raw):
-                    joint = np.array(raw, dtype=np.float64)
-                    if joint.shape == (len(self.agents), 2) and np.isfinite(joint).all():
+                joint = np.array([actions[agent] for agent in self.agents])
+                if joint.dtype.kind in _NUMERIC_KINDS and joint.shape == (len(self.agents), 2):
+                    joint = joint.astype(np.float64)
+                    if np.isfinite(joint).all():
                         return joint
             except (KeyError, TypeError, ValueError):
                 pass
@@ -286,11 +287,8 @@ class CoverageEnv(ParallelEnv):
 
     def _infos(self) -> dict[str, dict]:
         moments = self.sim.moments
-        positions = self.sim.positions[0]
-        sources, targets = np.nonzero(moments.adjacency[0])
-        displacements = positions[targets] - positions[sources]
-        starts = np.searchsorted(sources, np.arange(self.config.n_robots + 1)).tolist()
-        names = list(map(self.possible_agents.__getitem__, targets.tolist()))
+        starts, targets, displacements = neighbour_lists(moments.adjacency[0], self.sim.positions[0])
+        names = list(map(self.possible_agents.__getitem__, targets))
         masses = moments.mass[0].tolist()
         centroids = moments.centroid[0].copy()
         return {
