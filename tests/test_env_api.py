@@ -310,3 +310,19 @@ def test_truncation_at_max_cycles():
     assert [genv.step(genv.action_space.sample())[3] for _ in range(3)] == [False, False, True]
     with pytest.raises(RuntimeError, match="reset"):
         genv.step(genv.action_space.sample())
+
+
+def test_infos_list_the_graph_neighbours_and_their_displacements():
+    env = coverage_env.parallel_env(max_cycles=6)
+    rng = np.random.default_rng(1)
+    _, infos = env.reset(seed=4)
+    while True:
+        (sources, targets), _ = env.graph()
+        positions = env.positions
+        for i, agent in enumerate(env.possible_agents):
+            neighbours = targets[sources == i]
+            assert infos[agent]["neighbours"] == [env.possible_agents[j] for j in sorted(neighbours)]
+            assert np.array_equal(infos[agent]["displacements"], positions[np.sort(neighbours)] - positions[i])
+        if not env.agents:
+            break
+        _, _, _, _, infos = env.step(random_actions(env, rng, scale=3.0))
