@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", nargs="+", metavar="NAME", choices=SHIPPED,
                         help="the shipped GNNs to evaluate (default all); Lloyd and the expert always run")
     parser.add_argument("--checkpoint", action="append", default=[], type=_named_checkpoint, metavar="NAME=PATH",
-                        help="also evaluate this checkpoint as controller NAME (repeatable)")
+                        help="also evaluate this checkpoint as controller NAME (repeatable; split at the last '=')")
     parser.add_argument("--versus", metavar="NAME",
                         help="add each learned controller's paired difference in mean final J to controller NAME's")
 
@@ -54,7 +54,7 @@ SHIPPED = ("GNN (K=2)", "GNN (K=2, DAgger)", "GNN (K=2, area offsets)", "GNN (K=
 
 
 def _named_checkpoint(text: str) -> tuple[str, Path]:
-    name, separator, path = text.partition("=")
+    name, separator, path = text.rpartition("=")  # names may hold "=" ("GNN (K=2, ...)"), paths rarely do
     if not separator or not name or not path:
         raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
     if name in SHIPPED or name in ("Lloyd", "Expert"):

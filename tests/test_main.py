@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -108,6 +109,13 @@ def test_main_refuses_bad_controller_options(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["main", "--trials", "1", *argv])
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_checkpoint_names_may_hold_equals_signs():
+    from benchmarks.main import _named_checkpoint
+
+    assert _named_checkpoint("GNN (K=2, mine)=policies/checkpoints/paper-k2.pt") == (
+        "GNN (K=2, mine)", Path("policies/checkpoints/paper-k2.pt"))
 
 
 def test_main_refuses_an_unknown_versus_and_repeated_names(tmp_path):
