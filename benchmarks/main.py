@@ -91,10 +91,10 @@ def run(args: argparse.Namespace) -> None:
         raise SystemExit(f"--checkpoint names must differ, got {names}")
     kept = [name for name in SHIPPED if not args.controllers or name in args.controllers]
     if args.versus is not None and args.versus not in ["Lloyd", *kept, *names, "Expert"]:
-        raise SystemExit(f"--versus {args.versus!r} is not among the controllers: Lloyd, {', '.join(kept + names)}, Expert")
+        known = ", ".join(["Lloyd", *kept, *names, "Expert"])
+        raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {known}")
     shipped = controllers()
-    learned = {name: policy for name, policy in shipped.items()
-               if name in kept}
+    learned = {name: policy for name, policy in shipped.items() if name in kept}
     learned.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
     policies = {"Lloyd": shipped["Lloyd"], **learned, "Expert": shipped["Expert"]}
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> None:
               f"of the median Lloyd -> expert gap (95 % bootstrap intervals)"
               + (f"; mean J minus {args.versus}'s: {_difference(row)}" if "versus" in row else ""))
     write_json_atomic(args.out / "comparison.json", comparison)
-    parts = ["python -m benchmarks main", f"--trials {args.trials}", f"--first-seed {args.first_seed}", f"--out {args.out}"]
+    parts = ["python -m benchmarks main", f"--trials {args.trials}", f"--first-seed {args.first_seed}",
+             f"--out {args.out}"]
     if args.controllers:
         parts.append(f"--controllers {shlex.join(args.controllers)}")
     parts += [f"--checkpoint {shlex.quote(f'{name}={path}')}" for name, path in args.checkpoint]
@@ -126,8 +127,9 @@ PAPER_FIGURES = {"Lloyd": "−65.2, 45 %", "GNN (K=2)": "−14.3, 65 %", "Expert
 
 def results_markdown(results: dict, comparison: dict, seeds: range, command: str) -> str:
     """The main job's table as Markdown: per controller mean / median final J, peaks covered, and
-    for the learned ones the share of episodes beating Lloyd and the gap closed (mean / median)
-    with their 95 % intervals, beside the paper's figures."""
+    for the learned ones the share of episodes beating Lloyd, the gap closed (mean / median) and,
+    when `comparison` has them, the paired mean-J differences, with their 95 % intervals, beside
+    the paper's figures."""
     versus = next((row["versus"] for row in comparison.values() if "versus" in row), None)
     lines = [f"Paper config, {len(seeds)} episodes (seeds {seeds.start:,}–{seeds.stop - 1:,}); written by `{command}`.",
              "", "| controller | mean J | median J | peaks covered | beats Lloyd | gap closed, mean / median "

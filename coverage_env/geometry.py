@@ -815,8 +815,8 @@ def explored_moments(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mass and centroid of every robot's Voronoi cell on an explored map.
 
-    The map of robot i in env b is φ (the row tables ``tables[slots[b]]``; `slots` defaults as in
-    `cell_moments`) on its explored set and ``unknown[b]`` elsewhere. With `own` robot i uses set i of ``intervals[b]`` (its own map),
+    The map of robot i in env b is φ (the row tables ``tables[slots[b]]``) on its explored set and
+    ``unknown[b]`` elsewhere. With `own` robot i uses set i of ``intervals[b]`` (its own map),
     otherwise set 0 (one map for all, e.g. the union of the robots' maps).
 
     Robot i's cell is its Voronoi cell among itself and the robots j with ||p_j - p_i|| <
@@ -827,7 +827,8 @@ def explored_moments(
     `ZERO_MASS_FRACTION` of the largest pixel mass of φ gets the mean of its polygon's vertices,
     as CoverageControl's ``ComputeFinalCentroid``; an empty cell, the robot's position.
 
-    `peaks`: the largest φ of each raster, indexed as `tables` (`CoverageSim.peak_density`).
+    `peaks`: the largest φ of each raster, indexed as `tables` (`CoverageSim.peak_density`);
+    `slots`: (B,) the raster of each configuration, as in `cell_moments`.
 
     Returns mass (B, N), in φ's units (∫ over the cell of the map), and centroid (B, N, 2).
     """

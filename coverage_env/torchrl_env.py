@@ -101,7 +101,7 @@ class CoverageTorchRLEnv(EnvBase):
         self.n_robots = sim.config.n_robots
         self.with_area_offsets = bool(area_offsets)
         self.robot_rewards = bool(robot_rewards)
-        self._costs = np.zeros((self.num_envs, self.n_robots))  # robot_rewards: the cell costs of the last reset or step
+        self._costs = np.zeros((self.num_envs, self.n_robots))  # robot_rewards: the last reset's or step's cell costs
         self.with_maps = sim.config.obs_mode == "maps"
         x0, y0, x1, y1 = self.sim.domain.bounds
         self.position_scale = float(max(x1 - x0, y1 - y0))
