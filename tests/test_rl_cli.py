@@ -37,13 +37,14 @@ OLD_DEFAULTS = {
 #: runs did).
 ADDED_DEFAULTS = {"credit": "team"}
 
-#: The shipped RL checkpoints' recorded commands -> the RLConfig the old parser built, as changes
-#: to OLD_DEFAULTS (captured by running the old parser on these command lines).
+#: The shipped RL checkpoints' recorded commands -> the RLConfig they were trained with, as changes
+#: to OLD_DEFAULTS (for paper-k2-rl captured by running the old parser on its command line).
 CHECKPOINTS = {
     "paper-k2-rl": {"iterations": 100000, "minutes": 20.0, "lr": 0.0001, "entropy_coef": 0.0, "init_std": 0.3,
                     "critic_warmup": 10, "first_seed": 1500000, "threads": 1},
-    "paper-k2-area-rl": {"iterations": 100000, "minutes": 22.0, "lr": 3e-05, "entropy_coef": 0.0, "init_std": 0.15,
-                         "critic_warmup": 10, "threads": 1},
+    "paper-k2-area-rl": {"iterations": 100000, "minutes": 38.0, "lr": 3e-05, "entropy_coef": 0.0, "init_std": 0.15,
+                         "critic_warmup": 10, "eval_every": 10, "validation_seeds": (2000000, 1024),
+                         "first_seed": 1600000, "threads": 1},
 }
 
 COMMON = ("--num-envs 256 --iterations 100000 --critic-lr 1e-3 --critic-warmup 10 --init-std 0.15 --entropy 0 "
