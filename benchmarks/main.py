@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller (default 100)")
     parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first, help="seed of the first episode")
     parser.add_argument("--out", type=output_folder, default=Path("runs/main"), help="output folder")
-    parser.add_argument("--controllers", nargs="+", metavar="NAME", choices=SHIPPED,
+    parser.add_argument("--controllers", nargs="+", metavar="NAME", choices=CHECKPOINTS,
                         help="the shipped GNNs to evaluate (default all); Lloyd and the expert always run")
     parser.add_argument("--checkpoint", action="append", default=[], type=_named_checkpoint, metavar="NAME=PATH",
                         help="also evaluate this checkpoint as controller NAME (repeatable; split at the last '=')")
@@ -48,37 +49,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="add each learned controller's paired difference in mean final J to controller NAME's")
 
 
-#: The shipped GNNs of the main job, by their row names.
-SHIPPED = ("GNN (K=2)", "GNN (K=2, DAgger)", "GNN (K=2, area offsets)", "GNN (K=2, area offsets, DAgger)",
-           "GNN (K=2, RL)", "GNN (K=2, area offsets, RL)")
-
-
 def _named_checkpoint(text: str) -> tuple[str, Path]:
     name, separator, path = text.rpartition("=")  # names may hold "=" ("GNN (K=2, ...)"), paths rarely do
     if not separator or not name or not path:
         raise argparse.ArgumentTypeError(f"expected NAME=PATH, got {text!r}")
-    if name in SHIPPED or name in ("Lloyd", "Expert"):
+    if name in CHECKPOINTS or name in ("Lloyd", "Expert"):
         raise argparse.ArgumentTypeError(f"{name!r} is already a controller of the main job; choose another name")
     if not Path(path).is_file():
         raise argparse.ArgumentTypeError(f"no checkpoint file {path!r}")
     return name, Path(path)
 
 
-def controllers() -> dict:
-    """Lloyd, the shipped K = 2 GNNs (behaviour cloning, DAgger and PPO fine-tuning, each without and
-    with area offsets) and the expert."""
+#: The shipped K = 2 GNNs of the main job (behaviour cloning, DAgger and PPO fine-tuning, each
+#: without and with area offsets): row name -> checkpoint name.
+CHECKPOINTS = {
+    "GNN (K=2)": "paper-k2",
+    "GNN (K=2, DAgger)": "paper-k2-dagger",
+    "GNN (K=2, area offsets)": "paper-k2-area",
+    "GNN (K=2, area offsets, DAgger)": "paper-k2-area-dagger",
+    "GNN (K=2, RL)": "paper-k2-rl",
+    "GNN (K=2, area offsets, RL)": "paper-k2-area-rl",
+}
+
+
+def controllers(shipped: Sequence[str] = tuple(CHECKPOINTS)) -> dict:
+    """Lloyd, the `shipped` GNNs (row names of `CHECKPOINTS`; default all) and the expert."""
     from policies.gnn import GNNPolicy
 
-    return {
-        "Lloyd": LloydPolicy(),
-        "GNN (K=2)": GNNPolicy.pretrained("paper-k2"),
-        "GNN (K=2, DAgger)": GNNPolicy.pretrained("paper-k2-dagger"),
-        "GNN (K=2, area offsets)": GNNPolicy.pretrained("paper-k2-area"),
-        "GNN (K=2, area offsets, DAgger)": GNNPolicy.pretrained("paper-k2-area-dagger"),
-        "GNN (K=2, RL)": GNNPolicy.pretrained("paper-k2-rl"),
-        "GNN (K=2, area offsets, RL)": GNNPolicy.pretrained("paper-k2-area-rl"),
-        "Expert": ExpertPolicy(),
-    }
+    return {"Lloyd": LloydPolicy(), **{name: GNNPolicy.pretrained(CHECKPOINTS[name]) for name in shipped},
+            "Expert": ExpertPolicy()}
 
 
 def run(args: argparse.Namespace) -> None:
@@ -89,14 +88,14 @@ def run(args: argparse.Namespace) -> None:
     names = [name for name, _ in args.checkpoint]
     if len(set(names)) < len(names):
         raise SystemExit(f"--checkpoint names must differ, got {names}")
-    kept = [name for name in SHIPPED if not args.controllers or name in args.controllers]
+    kept = [name for name in CHECKPOINTS if not args.controllers or name in args.controllers]
     if args.versus is not None and args.versus not in ["Lloyd", *kept, *names, "Expert"]:
         known = ", ".join(["Lloyd", *kept, *names, "Expert"])
         raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {known}")
-    shipped = controllers()
-    learned = {name: policy for name, policy in shipped.items() if name in kept}
-    learned.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
-    policies = {"Lloyd": shipped["Lloyd"], **learned, "Expert": shipped["Expert"]}
+    policies = controllers(kept)
+    expert = policies.pop("Expert")
+    policies.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
+    policies["Expert"] = expert
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
     comparison = compare_to_baselines(results, versus=args.versus)

@@ -758,14 +758,17 @@ def window_bounds(positions: np.ndarray, origin: tuple[float, float], resolution
 
 @numba.njit(cache=True)
 def _window_bounds(positions, x0, y0, h, pixels, nx, ny, out):
-    half = pixels // 2
     for m in range(positions.shape[0]):
-        gx = int(np.floor((positions[m, 0] - x0) / h + 0.5))  # std::round, p >= 0
-        gy = int(np.floor((positions[m, 1] - y0) / h + 0.5))
-        out[m, 0] = min(max(gx - half, 0), nx)
-        out[m, 1] = min(max(gx + half, 0), nx)
-        out[m, 2] = min(max(gy - half, 0), ny)
-        out[m, 3] = min(max(gy + half, 0), ny)
+        out[m, 0], out[m, 1], out[m, 2], out[m, 3] = _window(positions[m, 0], positions[m, 1], x0, y0, h, pixels, nx, ny)
+
+
+@numba.njit(cache=True, inline="always")
+def _window(px, py, x0, y0, h, pixels, nx, ny):
+    """`window_bounds` of one position (px, py) on an nx x ny raster."""
+    half = pixels // 2
+    gx = int(np.floor((px - x0) / h + 0.5))  # std::round, p >= 0
+    gy = int(np.floor((py - y0) / h + 0.5))
+    return min(max(gx - half, 0), nx), min(max(gx + half, 0), nx), min(max(gy - half, 0), ny), min(max(gy + half, 0), ny)
 
 
 def explore(intervals: np.ndarray, counts: np.ndarray, windows: np.ndarray, union: bool = False) -> None:
@@ -971,11 +974,7 @@ def _explored_cell(p, i, table, shape, runs, run_counts, u, x0, y0, h, comm_radi
     known = sub[:m]
     # Its window, in pixels of the raster.
     if window_pixels > 0:
-        half = window_pixels // 2
-        gx = int(np.floor((p[i, 0] - x0) / h + 0.5))
-        gy = int(np.floor((p[i, 1] - y0) / h + 0.5))
-        ix0, ix1 = max(0, gx - half), min(nx, gx + half)
-        iy0, iy1 = max(0, gy - half), min(ny, gy + half)
+        ix0, ix1, iy0, iy1 = _window(p[i, 0], p[i, 1], x0, y0, h, window_pixels, nx, ny)
     else:
         ix0, ix1, iy0, iy1 = 0, nx, 0, ny
     if ix0 >= ix1 or iy0 >= iy1:
