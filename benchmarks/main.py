@@ -14,7 +14,9 @@ keeps some of the shipped GNNs (Lloyd and the expert always run), ``--checkpoint
 a checkpoint of the paper config as controller NAME (with its recorded action gain), and
 ``--versus NAME`` adds to every other learned controller the paired difference of its mean final J
 and NAME's, with its 95 % interval. Choose on validation seeds (`coverage_env.seeds.VALIDATION`),
-and report the chosen model on held-out ones.
+and report the chosen model on held-out ones. ``--no-communication`` adds, after each learned
+controller, the same weights with every edge removed at test time (``GNNPolicy(...,
+communication=False)``: exp2's ablation, here on the main job's episodes and with its intervals).
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also evaluate this checkpoint as controller NAME (repeatable; split at the last '=')")
     parser.add_argument("--versus", metavar="NAME",
                         help="add each learned controller's paired difference in mean final J to controller NAME's")
+    parser.add_argument("--no-communication", action="store_true",
+                        help="also evaluate each learned controller with its edges removed (row 'NAME, no communication')")
 
 
 def _named_checkpoint(text: str) -> tuple[str, Path]:
@@ -72,6 +76,12 @@ CHECKPOINTS = {
 }
 
 
+def without_communication(name: str) -> str:
+    """The row name of controller `name` with communication ablated: "GNN (K=2, RL)" ->
+    "GNN (K=2, RL, no communication)", as exp2 names it; "mine" -> "mine (no communication)"."""
+    return f"{name[:-1]}, no communication)" if name.endswith(")") and "(" in name else f"{name} (no communication)"
+
+
 def controllers(shipped: Sequence[str] = tuple(CHECKPOINTS)) -> dict:
     """Lloyd, the `shipped` GNNs (row names of `CHECKPOINTS`; default all) and the expert."""
     from policies.gnn import GNNPolicy
@@ -89,12 +99,16 @@ def run(args: argparse.Namespace) -> None:
     if len(set(names)) < len(names):
         raise SystemExit(f"--checkpoint names must differ, got {names}")
     kept = [name for name in CHECKPOINTS if not args.controllers or name in args.controllers]
-    if args.versus is not None and args.versus not in ["Lloyd", *kept, *names, "Expert"]:
-        known = ", ".join(["Lloyd", *kept, *names, "Expert"])
+    learned = [*kept, *names]
+    silent = [without_communication(name) for name in learned] if args.no_communication else []
+    if args.versus is not None and args.versus not in ["Lloyd", *learned, *silent, "Expert"]:
+        known = ", ".join(["Lloyd", *learned, *silent, "Expert"])
         raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {known}")
     policies = controllers(kept)
     expert = policies.pop("Expert")
     policies.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
+    if args.no_communication:
+        policies = _with_ablations(policies)
     policies["Expert"] = expert
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
@@ -112,11 +126,28 @@ def run(args: argparse.Namespace) -> None:
     parts += [f"--checkpoint {shlex.quote(f'{name}={path}')}" for name, path in args.checkpoint]
     if args.versus:
         parts.append(f"--versus {shlex.quote(args.versus)}")
+    if args.no_communication:
+        parts.append("--no-communication")
     command = " ".join(parts)
     (args.out / "results.md").write_text(results_markdown(results, comparison, seeds, command))
     picture = args.out / "episode.png"
     draw_episode(policies, config, args.first_seed, picture)
     print(f"wrote {args.out / 'results.md'}, {picture}")
+
+
+def _with_ablations(policies: dict) -> dict:
+    """`policies` with each GNN followed by its communication ablation (the same weights, action
+    gain and edge radius, with every edge removed)."""
+    from policies.gnn import GNNPolicy
+
+    ablated = {}
+    for name, policy in policies.items():
+        ablated[name] = policy
+        if isinstance(policy, GNNPolicy):
+            ablated[without_communication(name)] = GNNPolicy(policy.model, communication=False,
+                                                             action_gain=policy.action_gain,
+                                                             edge_radius=policy.edge_radius)
+    return ablated
 
 
 #: The paper's figures (Sec. V-B, Experiment 1; given in the text, not in a table): mean final J

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -44,6 +45,36 @@ def test_main_job_writes_table_comparison_and_pictures(tmp_path, capsys):
     for name, row in summary.items():
         assert f"| {name} | {row['mean_final_reward']:.2f} |" in table
     assert f"--trials 2 --first-seed 10000 --out {tmp_path}" in table
+
+
+def test_no_communication_adds_each_learned_controllers_ablation_on_the_same_episodes(tmp_path):
+    from benchmarks.evaluate import evaluate
+    from benchmarks.main import without_communication
+
+    main(["main", "--trials", "3", "--out", str(tmp_path), "--controllers", "GNN (K=2, RL)", "--checkpoint",
+          "mine=policies/checkpoints/paper-k2-area-dagger.pt", "--no-communication", "--versus", "GNN (K=2, RL)"])
+    final: dict[str, list[float]] = {}
+    for row in csv.DictReader(open(tmp_path / "final.csv")):
+        final.setdefault(row["controller"], []).append(float(row["final_reward"]))
+    assert list(final) == ["Lloyd", "GNN (K=2, RL)", "GNN (K=2, RL, no communication)", "mine",
+                           "mine (no communication)", "Expert"]
+    config, seeds = CoverageConfig(), range(10000, 10003)
+    for name, policy in (("GNN (K=2, RL)", GNNPolicy.pretrained("paper-k2-rl", communication=False)),
+                         ("mine", GNNPolicy.from_checkpoint("policies/checkpoints/paper-k2-area-dagger.pt",
+                                                            communication=False))):
+        alone = evaluate(policy, config, seeds).final_rewards
+        assert final[without_communication(name)] == pytest.approx(alone.tolist(), abs=1e-6)
+        assert not np.allclose(final[without_communication(name)], final[name])
+    comparison = json.loads((tmp_path / "comparison.json").read_text())
+    assert comparison["GNN (K=2, RL, no communication)"]["versus"] == "GNN (K=2, RL)"
+    assert "--no-communication" in (tmp_path / "results.md").read_text()
+
+
+def test_ablation_names_follow_exp2():
+    from benchmarks.main import without_communication
+
+    assert without_communication("GNN (K=2, RL)") == "GNN (K=2, RL, no communication)"
+    assert without_communication("mine") == "mine (no communication)"
 
 
 def _results(final, lloyd, expert) -> dict:

@@ -17,6 +17,7 @@ from tqdm.auto import tqdm
 from benchmarks import figures
 from benchmarks.baselines import write_results
 from benchmarks.experiments.context import Context
+from benchmarks.main import CHECKPOINTS, without_communication
 from benchmarks.models import ResolvedModel
 from coverage_env.domain import Domain, l_shaped_room
 from coverage_env.files import write_json_atomic
@@ -35,17 +36,19 @@ PAPER = {
 }
 
 
-#: The shipped PPO fine-tuning of the paper-input K = 2 model, added to exp1 and exp2 as its own row.
-FINE_TUNED = ("GNN (K=2, RL)", "paper-k2-rl")
+#: The shipped PPO fine-tunings of the K = 2 models (the paper's input; with area offsets), added
+#: to exp1 and exp2 as rows of their own: row name -> checkpoint name.
+FINE_TUNED = {name: CHECKPOINTS[name] for name in ("GNN (K=2, RL)", "GNN (K=2, area offsets, RL)")}
 
 
-def _fine_tuned(ctx: Context) -> ResolvedModel | None:
-    """The shipped `FINE_TUNED` model, if this run uses shipped models and it was trained for the
-    run's config; None otherwise (its row is left out)."""
+def _fine_tuned(ctx: Context) -> dict[str, ResolvedModel]:
+    """The shipped `FINE_TUNED` models by row name, if this run uses shipped models; a model not
+    trained for the run's config is left out."""
     if not ctx.models.use_shipped:
-        return None
-    spec = dataclasses.replace(ctx.spec(ctx.base, 2), shipped=FINE_TUNED[1])
-    return ctx.models.shipped(spec)[0]
+        return {}
+    resolved = {name: ctx.models.shipped(dataclasses.replace(ctx.spec(ctx.base, 2), shipped=checkpoint))[0]
+                for name, checkpoint in FINE_TUNED.items()}
+    return {name: model for name, model in resolved.items() if model is not None}
 
 
 def exp1(ctx: Context) -> dict:
@@ -57,10 +60,8 @@ def exp1(ctx: Context) -> dict:
         "Lloyd": ctx.evaluate(folder, "Lloyd", LloydPolicy(), "lloyd", ctx.base),
         "GNN (K=2)": ctx.evaluate(folder, "GNN (K=2)", model.policy_copy(), model.identity, ctx.base),
     }
-    fine_tuned = _fine_tuned(ctx)
-    if fine_tuned is not None:
-        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], fine_tuned.policy_copy(), fine_tuned.identity,
-                                              ctx.base)
+    for name, fine_tuned in _fine_tuned(ctx).items():
+        results[name] = ctx.evaluate(folder, name, fine_tuned.policy_copy(), fine_tuned.identity, ctx.base)
     results["Expert"] = ctx.evaluate(folder, "Expert", expert, expert_id, ctx.base)
     title = f"Experiment 1: N={ctx.base.n_robots}, r={ctx.base.sensing_radius:g}, {ctx.trials} trials"
     write_results(results, folder, title)
@@ -94,11 +95,9 @@ def exp2(ctx: Context) -> dict:
     ablated = "GNN (K=2, no communication)"
     results[ablated] = ctx.evaluate(folder, ablated, models[2].policy_copy(communication=False),
                                     models[2].identity + ":no-communication", ctx.base)
-    fine_tuned = _fine_tuned(ctx)
-    if fine_tuned is not None:
-        results[FINE_TUNED[0]] = ctx.evaluate(folder, FINE_TUNED[0], fine_tuned.policy_copy(), fine_tuned.identity,
-                                              ctx.base)
-        silent = f"{FINE_TUNED[0][:-1]}, no communication)"
+    for name, fine_tuned in _fine_tuned(ctx).items():
+        results[name] = ctx.evaluate(folder, name, fine_tuned.policy_copy(), fine_tuned.identity, ctx.base)
+        silent = without_communication(name)
         results[silent] = ctx.evaluate(folder, silent, fine_tuned.policy_copy(communication=False),
                                        fine_tuned.identity + ":no-communication", ctx.base)
     title = f"Experiment 2: communication, N={ctx.base.n_robots}, r={ctx.base.sensing_radius:g}, {ctx.trials} trials"
