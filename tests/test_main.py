@@ -54,8 +54,9 @@ def test_no_communication_adds_each_learned_controllers_ablation_on_the_same_epi
     main(["main", "--trials", "3", "--out", str(tmp_path), "--controllers", "GNN (K=2, RL)", "--checkpoint",
           "mine=policies/checkpoints/paper-k2-area-dagger.pt", "--no-communication", "--versus", "GNN (K=2, RL)"])
     final: dict[str, list[float]] = {}
-    for row in csv.DictReader(open(tmp_path / "final.csv")):
-        final.setdefault(row["controller"], []).append(float(row["final_reward"]))
+    with open(tmp_path / "final.csv", newline="") as handle:
+        for row in csv.DictReader(handle):
+            final.setdefault(row["controller"], []).append(float(row["final_reward"]))
     assert list(final) == ["Lloyd", "GNN (K=2, RL)", "GNN (K=2, RL, no communication)", "mine",
                            "mine (no communication)", "Expert"]
     config, seeds = CoverageConfig(), range(10000, 10003)
