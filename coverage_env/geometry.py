@@ -63,10 +63,19 @@ _ROW_SLACK = 1e-6
 # A row interval holding less than this fraction of its row's mass is below the rounding of the
 # prefix tables (its moments would be noise) and is dropped.
 _NEGLIGIBLE = 1e-12
-# N x rows from which one configuration alone is spread over threads: on the 2-core development
-# machine (shared, load ~7) one 1024-row configuration of 32 robots took 0.47 ms serial and
-# 12.9 ms spread over the threads (waking and joining them dominates).
-_LARGE_CONFIGURATION = 2**18
+# Robot-rows (robots x the rows each one's computation spans: the raster's for the Voronoi
+# moments, the window's for the explored maps) from which a kernel spreads the robots of a
+# single configuration (the moments), of fewer than `_BATCH_THREADS` (the explored-map moments)
+# or of any batch (the local maps) over numba's threads. On the idle 2-core
+# development machine the moments of one 1024-row configuration of 32 robots (CoverageControl's
+# world) take 0.32 ms over two threads against 0.59 ms serial; the paper's world (10 robots, 80
+# rows) stays serial. Every robot is computed by one thread, in the serial order: the results do
+# not depend on the thread count. Where other processes already hold every core, waking threads
+# waits for time slices (the same configuration took 12.9 ms at load 7): run such processes with
+# NUMBA_NUM_THREADS=1 (or `numba.set_num_threads(1)`), which keeps every kernel serial.
+_LARGE_CONFIGURATION = 2**13
+# Batches of at least this many configurations spread the configurations over the threads.
+_BATCH_THREADS = 4
 # Teams up to this size sort their neighbours by insertion.
 _INSERTION_SORT_MAX = 128
 # Whether `_start_threads` has run.
@@ -135,11 +144,10 @@ def cell_moments(
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
     arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
                  float(sensing_radius), bool(graph), out, adjacency, bool(square))
-    work = n_robots * tables.shape[2]
-    if batch == 1 and work >= _LARGE_CONFIGURATION:
-        _start_threads()
-        _single_large(*arguments, numba.get_num_threads())
-    elif batch >= 4:
+    threads = _spread_threads(n_robots * tables.shape[2]) if batch == 1 else 1
+    if threads > 1:
+        _single_large(*arguments, threads)
+    elif batch >= _BATCH_THREADS:
         _start_threads()
         _batch_parallel(*arguments)
     else:
@@ -172,8 +180,7 @@ def lloyd_iterations(
     Each configuration iterates on its own, in one compiled loop (configurations spread over the
     threads), until its largest coordinate step max_i ||p_i - c_i||_∞ falls below `tolerance`
     (that last step is taken) or after `max_iterations`. The centroids are those `cell_moments`
-    computes for a batch, bit for bit (for one large configuration alone it sums its rows over
-    threads, in another order); no graph and no costs are computed.
+    computes, bit for bit; no graph and no costs are computed.
 
     Args:
         starts: (B, N, 2) initial configurations.
@@ -196,6 +203,15 @@ def lloyd_iterations(
     _lloyd_batch(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution), int(max_iterations),
                  float(tolerance), iterations)
     return positions, iterations
+
+
+def _spread_threads(robot_rows: int) -> int:
+    """How many threads a kernel spreads robots over: numba's thread count once its `robot_rows`
+    reach `_LARGE_CONFIGURATION`, else 1."""
+    if robot_rows < _LARGE_CONFIGURATION:
+        return 1
+    _start_threads()
+    return numba.get_num_threads()
 
 
 def _start_threads() -> None:
@@ -540,7 +556,7 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, squar
     if graph:
         _link_coincident(owner, adjacency)
     acc = np.zeros((n, _COLUMNS))
-    _integrate_rows(p, table, x0, y0, h, radius, *cells, 0, nx, acc, True, square)
+    _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square)
     _finish(p, h, radius, acc, out)
 
 
@@ -560,7 +576,7 @@ def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
         for i in range(n):
             _cell(i, p, nx, box, h, False, owner, work, cells, scratch)
         acc[:] = 0.0
-        _integrate_rows(p, table, x0, y0, h, np.inf, *cells, 0, nx, acc, False)
+        _integrate_rows(p, table, x0, y0, h, np.inf, *cells, acc, False)
         _finish(p, h, np.inf, acc, out)
         step = 0.0
         for i in range(n):
@@ -580,8 +596,8 @@ def _lloyd_batch(positions, slots, tables, x0, y0, h, max_iterations, tolerance,
 
 @numba.njit(cache=True, parallel=True)
 def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, threads, square=False):
-    """`_one_configuration` with its robots and rows spread over `threads` threads (one big
-    configuration)."""
+    """`_one_configuration` with its robots spread over `threads` threads (one big configuration):
+    thread t integrates the cells of robots t, t + threads, ..., each as the serial loop does."""
     n = p.shape[0]
     nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
@@ -590,12 +606,11 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
         _cell(i, p, nx, box, h, graph, owner, _cell_workspace(n), cells, adjacency)
     if graph:
         _link_coincident(owner, adjacency)
-    chunks = max(1, min(threads, nx))
-    partial = np.zeros((chunks, n, _COLUMNS))
-    for c in numba.prange(chunks):
-        _integrate_rows(p, table, x0, y0, h, radius, *cells, c * nx // chunks, (c + 1) * nx // chunks,
-                        partial[c], True, square)
-    _finish(p, h, radius, partial.sum(axis=0), out)
+    acc = np.zeros((n, _COLUMNS))
+    stride = max(1, min(threads, n))
+    for t in numba.prange(stride):
+        _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square, t, stride)
+    _finish(p, h, radius, acc, out)
 
 
 @numba.njit(cache=True)
@@ -634,23 +649,23 @@ def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
 
 
 @numba.njit(cache=True)
-def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, row_start,
-                    row_stop, acc, with_cost=True, square=False):
-    """Add the moments of every cell over rows [row_start, row_stop) to `acc`, cell by cell (the
-    costs only `with_cost`); the sensor is the disk of `radius`, or with `square` the square of
-    half side `radius`."""
+def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, acc,
+                    with_cost=True, square=False, first=0, stride=1):
+    """Add the moments of the cells of robots `first`, `first` + `stride`, ... over their rows to
+    `acc`, cell by cell (the costs only `with_cost`); the sensor is the disk of `radius`, or with
+    `square` the square of half side `radius`."""
     inv_h = 1.0 / h
     limited = radius < np.inf
     last_edge = _raster_shape(table)[1]  # ny
     last = last_edge - 1
     y1 = y0 + last_edge * h
     row_variance = h * h / 12.0
-    for i in range(p.shape[0]):
+    for i in range(first, p.shape[0], stride):
         px = p[i, 0]
         py = p[i, 1]
         mass_full = x_full = y_full = cost = 0.0
         mass = x_moment = y_moment = 0.0
-        for k in range(max(k_low[i], row_start), min(k_high[i], row_stop - 1) + 1):
+        for k in range(k_low[i], k_high[i] + 1):
             xc = x0 + (k + 0.5) * h
             low, high = _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper)
             if not low < high:
@@ -842,7 +857,11 @@ def explored_moments(
     light = ZERO_MASS_FRACTION * np.asarray(peaks, dtype=np.float64) * resolution**2 / resolution
     arguments = (positions, slots, tables, intervals, counts, np.asarray(unknown, dtype=np.float64), float(origin[0]),
                  float(origin[1]), float(resolution), bool(own), float(comm_radius), int(window_pixels), light, out)
-    if batch >= 4:
+    rows = window_pixels if window_pixels > 0 else tables.shape[2]
+    threads = _spread_threads(batch * n * rows) if batch < _BATCH_THREADS else 1
+    if threads > 1:
+        _explored_spread(*arguments, threads)
+    elif batch >= _BATCH_THREADS:
         _start_threads()
         _explored_batch(*arguments)
     else:
@@ -930,6 +949,17 @@ def _explored_batch(positions, slots, tables, intervals, counts, unknown, x0, y0
                        window_pixels, light, out, b)
 
 
+@numba.njit(cache=True, parallel=True)
+def _explored_spread(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius,
+                     window_pixels, light, out, threads):
+    """The robots of each configuration spread over `threads` threads (a few large ones)."""
+    stride = max(1, min(threads, positions.shape[1]))
+    for b in range(positions.shape[0]):
+        for t in numba.prange(stride):
+            _explored_team(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius,
+                           window_pixels, light, out, b, t, stride)
+
+
 @numba.njit(cache=True)
 def _explored_serial(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
                      light, out):
@@ -940,13 +970,14 @@ def _explored_serial(positions, slots, tables, intervals, counts, unknown, x0, y
 
 @numba.njit(cache=True)
 def _explored_team(positions, slots, tables, intervals, counts, unknown, x0, y0, h, own, comm_radius, window_pixels,
-                   light, out, b):
-    """`_explored_cell` for every robot of configuration b, sharing one scratch."""
+                   light, out, b, first=0, stride=1):
+    """`_explored_cell` for robots `first`, `first` + `stride`, ... of configuration b, sharing
+    one scratch."""
     n = positions.shape[1]
     table = tables[slots[b]]
     shape = _raster_shape(table)
     work = (np.empty((n, 2)), _cell_arrays(n), np.empty((n, n), dtype=np.bool_), _cell_workspace(n))
-    for i in range(n):
+    for i in range(first, n, stride):
         s = i if own else 0
         _explored_cell(positions[b], i, table, shape, intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
                        comm_radius, window_pixels, light[slots[b]], out[b, i], work)
@@ -1076,12 +1107,20 @@ def local_maps(positions: np.ndarray, sums: np.ndarray, intervals: np.ndarray, c
     runs (the common case: windows are squares) are summed together, two look-ups per run and
     block boundary.
     """
+    if pooled < 1 or window < pooled or window % pooled:
+        raise ValueError(f"local maps need a window of whole blocks: window={window} pixels is not a multiple of "
+                         f"pooled={pooled} (CoverageConfig: local_map_size in pixels, obs_map_size)")
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     batch, n = positions.shape[:2]
     maps = np.zeros((batch, n, MAP_CHANNELS, pooled, pooled), dtype=np.float32)
-    _local_maps(positions, sums, intervals, counts, np.asarray(unknown, dtype=np.float64),
-                np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
-                int(pooled), maps)
+    arguments = (positions, sums, intervals, counts, np.asarray(unknown, dtype=np.float64),
+                 np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
+                 int(pooled), maps)
+    threads = _spread_threads(batch * n * window)
+    if threads > 1:
+        _local_maps_spread(*arguments, threads)
+    else:
+        _local_maps(*arguments)
     _neighbour_maps(positions, float(comm_radius), float(resolution), maps)
     return maps
 
@@ -1148,45 +1187,58 @@ def _add_runs(sums, runs, count, k0, k1, y_low, y_high, gy, factor, phi_row, exp
             below = above
 
 
+@numba.njit(cache=True, parallel=True)
+def _local_maps_spread(positions, sums, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, threads):
+    """`_local_maps` with the (B · N) robots spread over `threads` threads."""
+    stride = max(1, min(threads, positions.shape[0] * positions.shape[1]))
+    for t in numba.prange(stride):
+        _local_maps(positions, sums, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, t, stride)
+
+
 @numba.njit(cache=True)
-def _local_maps(positions, sums, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps):
-    """Channels 0, 3 and 4 of `local_maps`."""
-    nx, ny = sums.shape[1] - 1, sums.shape[2] - 1
+def _local_maps(positions, sums, intervals, counts, unknown, scale, x0, y0, h, window, pooled, maps, first=0,
+                stride=1):
+    """Channels 0, 3 and 4 of `local_maps` for robots `first`, `first` + `stride`, ... of the
+    (B · N), sharing one scratch."""
+    batch, n = positions.shape[:2]
+    scratch = (np.zeros((pooled, pooled)), np.zeros((pooled, pooled)), np.zeros(pooled), np.zeros(pooled))
+    for robot in range(first, batch * n, stride):
+        b, i = robot // n, robot % n
+        _local_map(positions[b, i], sums[b if sums.shape[0] > 1 else 0], intervals[b, i], counts[b, i], unknown[b],
+                   scale[b], x0, y0, h, window, pooled, maps[b, i], *scratch)
+
+
+@numba.njit(cache=True)
+def _local_map(position, summed, runs, row_counts, unknown, scale, x0, y0, h, window, pooled, out, phi, explored,
+               rows_inside, columns_inside):
+    """One robot's channels 0, 3 and 4 into `out`; `phi` ... `columns_inside` are scratch."""
+    nx, ny = summed.shape[0] - 1, summed.shape[1] - 1
     factor = window // pooled
     half = window // 2
-    phi = np.zeros((pooled, pooled))
-    explored = np.zeros((pooled, pooled))
-    rows_inside = np.zeros(pooled)
-    columns_inside = np.zeros(pooled)
     area = factor * factor
-    for b in range(positions.shape[0]):
-        summed = sums[b if sums.shape[0] > 1 else 0]
-        for i in range(positions.shape[1]):
-            phi[:] = 0.0
-            explored[:] = 0.0
-            rows_inside[:] = 0.0
-            gx = int(np.floor((positions[b, i, 0] - x0) / h + 0.5)) - half
-            gy = int(np.floor((positions[b, i, 1] - y0) / h + 0.5)) - half
-            for c in range(pooled):
-                columns_inside[c] = max(0, min(ny, gy + (c + 1) * factor) - max(0, gy + c * factor))
-            y_low, y_high = max(0, gy), min(ny, gy + window)
-            runs = intervals[b, i]
-            row_counts = counts[b, i]
-            for br in range(pooled):
-                k0, k1 = max(0, gx + br * factor), min(nx, gx + (br + 1) * factor)
-                if k0 >= k1:
-                    continue
-                rows_inside[br] = k1 - k0
-                k = k0
-                while k < k1:  # stretches of rows with the same runs, each summed at once
-                    stop = k + 1
-                    while stop < k1 and _equal_rows(runs, row_counts, k, stop, y_low, y_high):
-                        stop += 1
-                    _add_runs(summed, runs[k], row_counts[k], k, stop, y_low, y_high, gy, factor, phi[br], explored[br])
-                    k = stop
-            for br in range(pooled):
-                for c in range(pooled):
-                    inside = rows_inside[br] * columns_inside[c]
-                    maps[b, i, 0, br, c] = (phi[br, c] + unknown[b] * (inside - explored[br, c])) * scale[b] / area
-                    maps[b, i, 3, br, c] = 1.0 - inside / area
-                    maps[b, i, 4, br, c] = explored[br, c] / area
+    phi[:] = 0.0
+    explored[:] = 0.0
+    rows_inside[:] = 0.0
+    gx = int(np.floor((position[0] - x0) / h + 0.5)) - half
+    gy = int(np.floor((position[1] - y0) / h + 0.5)) - half
+    for c in range(pooled):
+        columns_inside[c] = max(0, min(ny, gy + (c + 1) * factor) - max(0, gy + c * factor))
+    y_low, y_high = max(0, gy), min(ny, gy + window)
+    for br in range(pooled):
+        k0, k1 = max(0, gx + br * factor), min(nx, gx + (br + 1) * factor)
+        if k0 >= k1:
+            continue
+        rows_inside[br] = k1 - k0
+        k = k0
+        while k < k1:  # stretches of rows with the same runs, each summed at once
+            stop = k + 1
+            while stop < k1 and _equal_rows(runs, row_counts, k, stop, y_low, y_high):
+                stop += 1
+            _add_runs(summed, runs[k], row_counts[k], k, stop, y_low, y_high, gy, factor, phi[br], explored[br])
+            k = stop
+    for br in range(pooled):
+        for c in range(pooled):
+            inside = rows_inside[br] * columns_inside[c]
+            out[0, br, c] = (phi[br, c] + unknown * (inside - explored[br, c])) * scale / area
+            out[3, br, c] = 1.0 - inside / area
+            out[4, br, c] = explored[br, c] / area

@@ -410,6 +410,34 @@ def test_batched_explored_moments_and_graph_equal_single_envs_bit_for_bit():
             assert np.array_equal(batched.features()[b], sim.features()[0])
 
 
+def test_robots_spread_over_threads_give_the_serial_results_bit_for_bit(monkeypatch):
+    """The kernels that spread one large configuration's robots over threads (the moments, the
+    explored-map moments, the local maps) compute every robot as the serial loop does: the same
+    trajectory either way. Three strides force the threaded code whatever the machine's cores."""
+    from coverage_env import geometry
+
+    def trajectory(threads):
+        monkeypatch.setattr(geometry, "_spread_threads", lambda robot_rows: threads)
+        sim = CoverageSim(small_cc(n_robots=7, obs_mode="maps", obs_map_size=16), n_envs=2)
+        sim.reset(seeds=[50, 51])
+        rng = np.random.default_rng(1)
+        out = []
+        for t in range(8):
+            sim.step(rng.normal(size=(2, 7, 2)) * 3.0)
+            if t == 4:
+                sim.reset(seeds=[52], env_indices=[0])
+            out += [sim.positions.copy(), sim.features(), sim.map_observations(), sim.moments.cost.copy(),
+                    sim.moments.adjacency.copy(), *sim.union_map_moments(),
+                    *[cell_moments(sim.positions[b], sim.tables[b:b + 1], sim.domain.origin, sim.domain.resolution,
+                                   sim.sensor_reach, square=True).centroid for b in range(2)]]
+        return out
+
+    serial = trajectory(1)
+    for threads in (2, 3):
+        spread = trajectory(threads)
+        assert all(np.array_equal(a, b) for a, b in zip(serial, spread))
+
+
 def test_clairvoyant_cvt_beats_decentralized_on_a_short_episode():
     costs = {}
     for policy in (ClairvoyantCVT(), DecentralizedCVT(), CentralizedCVT()):
@@ -477,6 +505,16 @@ def test_map_observations_equal_an_independent_rasterization(unknown):
                     cx, cy = np.rint(delta * size / (2 * config.comm_radius) + size / 2 - 0.5).astype(int)
                     expected[:, cx, cy] += delta / config.comm_radius
             np.testing.assert_allclose(maps[b, i, 1:3], expected, atol=1e-6)
+
+
+def test_map_observations_refuse_a_window_of_partial_blocks():
+    """A memory config outside obs_mode="maps" need not have a window of whole blocks; asking its
+    sim for map observations is then an error, not a write past the pooled maps."""
+    sim = CoverageSim(small_cc(), n_envs=1)  # a 48-pixel window, obs_map_size 32
+    sim.reset(seeds=[0])
+    with pytest.raises(ValueError, match="window=48 pixels is not a multiple of pooled=32"):
+        sim.map_observations()
+    sim.step(np.zeros((1, 6, 2)))  # the sim is unharmed
 
 
 def test_maps_observation_mode_passes_the_checkers():

@@ -597,7 +597,7 @@ def test_properties(configuration):
     assert np.all(np.abs(m.mass - pixel_mass) <= bound + 1e-12), (np.abs(m.mass - pixel_mass), bound)
 
 
-def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel(monkeypatch):
+def test_one_large_configuration_spread_over_threads_equals_the_serial_kernel(monkeypatch):
     from coverage_env import geometry
 
     monkeypatch.setattr(geometry, "_LARGE_CONFIGURATION", 4096)  # spread this 24-robot, 512-row case
@@ -615,9 +615,9 @@ def test_one_large_configuration_spread_over_threads_matches_the_serial_kernel(m
         adjacency = np.zeros((1, len(positions), len(positions)), dtype=bool)
         geometry._batch_serial(positions[None], np.zeros(1, np.int64), tables, 0.0, 0.0, domain.resolution,
                                radius, True, out, adjacency)
-        np.testing.assert_allclose(fast.mass, out[0, :, 0], rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(fast.cost, out[0, :, 6], rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(fast.centroid, out[0, :, 1:3], rtol=1e-12)
+        np.testing.assert_array_equal(fast.mass, out[0, :, 0])
+        np.testing.assert_array_equal(fast.cost, out[0, :, 6])
+        np.testing.assert_array_equal(fast.centroid, out[0, :, 1:3])
         np.testing.assert_array_equal(fast.adjacency, adjacency[0])
 
 
