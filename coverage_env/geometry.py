@@ -597,19 +597,21 @@ def _lloyd_batch(positions, slots, tables, x0, y0, h, max_iterations, tolerance,
 @numba.njit(cache=True, parallel=True)
 def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, threads, square=False):
     """`_one_configuration` with its robots spread over `threads` threads (one big configuration):
-    thread t integrates the cells of robots t, t + threads, ..., each as the serial loop does."""
+    thread t makes and integrates the cells of robots t, t + threads, ..., each as the serial loop
+    does."""
     n = p.shape[0]
     nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
     cells = _cell_arrays(n)
-    for i in numba.prange(n):
-        _cell(i, p, nx, box, h, graph, owner, _cell_workspace(n), cells, adjacency)
-    if graph:
-        _link_coincident(owner, adjacency)
     acc = np.zeros((n, _COLUMNS))
     stride = max(1, min(threads, n))
     for t in numba.prange(stride):
+        work = _cell_workspace(n)
+        for i in range(t, n, stride):
+            _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency)
         _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square, t, stride)
+    if graph:
+        _link_coincident(owner, adjacency)
     _finish(p, h, radius, acc, out)
 
 
