@@ -37,11 +37,17 @@ OLD_DEFAULTS = {
 #: runs did).
 ADDED_DEFAULTS = {"credit": "team"}
 
+#: Run 3 of docs/rl.md (the first stage of paper-k2-rl), captured by running the old parser on its
+#: command line.
+RUN_3 = {"iterations": 100000, "minutes": 20.0, "lr": 0.0001, "entropy_coef": 0.0, "init_std": 0.3, "critic_warmup": 10,
+         "first_seed": 1500000, "threads": 1}
+
 #: The shipped RL checkpoints' recorded commands -> the RLConfig they were trained with, as changes
-#: to OLD_DEFAULTS (for paper-k2-rl captured by running the old parser on its command line).
+#: to OLD_DEFAULTS.
 CHECKPOINTS = {
-    "paper-k2-rl": {"iterations": 100000, "minutes": 20.0, "lr": 0.0001, "entropy_coef": 0.0, "init_std": 0.3,
-                    "critic_warmup": 10, "first_seed": 1500000, "threads": 1},
+    "paper-k2-rl": {"iterations": 100000, "minutes": 60.0, "lr": 3e-05, "entropy_coef": 0.0, "init_std": 0.15,
+                    "critic_warmup": 10, "eval_every": 10, "validation_seeds": (2000000, 1024), "first_seed": 1900000,
+                    "threads": 1},
     "paper-k2-area-rl": {"iterations": 100000, "minutes": 38.0, "lr": 3e-05, "entropy_coef": 0.0, "init_std": 0.15,
                          "critic_warmup": 10, "eval_every": 10, "validation_seeds": (2000000, 1024),
                          "first_seed": 1600000, "threads": 1},
@@ -86,6 +92,12 @@ RECORDED = {
          "--num-envs 256 --minutes 20 --iterations 100000 --lr 1e-4 --critic-lr 1e-3 --critic-warmup 10 "
          "--init-std 0.3 --entropy 0 --eval-every 5 --validation-episodes 256 --threads 1 --first-seed 1500000 "
          "--log runs/rl/r3-paper/log.csv --curve runs/rl/r3-paper/curve.png"),
+        RUN_3),
+    "docs: run 9, paper": (
+        ("--init policies/checkpoints/paper-k2-rl.pt --gain 1 --out runs/rl/r9-paper/paper-k2-rl.pt --num-envs 256 "
+         "--minutes 60 --iterations 100000 --lr 3e-5 --critic-lr 1e-3 --critic-warmup 10 --init-std 0.15 --entropy 0 "
+         "--eval-every 10 --validation-episodes 1024 --threads 1 --first-seed 1900000 --log runs/rl/r9-paper/log.csv "
+         "--curve runs/rl/r9-paper/curve.png"),
         CHECKPOINTS["paper-k2-rl"]),
     "docs: MAPPO": (
         ("--out runs/rl/mappo/mappo-k2.pt --k-hops 2 --num-envs 128 --minutes 15 --iterations 100000 --lr 3e-4 "
