@@ -101,6 +101,8 @@ def run(args: argparse.Namespace) -> None:
     kept = [name for name in CHECKPOINTS if not args.controllers or name in args.controllers]
     learned = [*kept, *names]
     silent = [without_communication(name) for name in learned] if args.no_communication else []
+    if set(silent) & set(learned):
+        raise SystemExit(f"--checkpoint names {sorted(set(silent) & set(learned))} are --no-communication's rows")
     if args.versus is not None and args.versus not in ["Lloyd", *learned, *silent, "Expert"]:
         known = ", ".join(["Lloyd", *learned, *silent, "Expert"])
         raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {known}")

@@ -153,6 +153,9 @@ def test_checkpoint_names_may_hold_equals_signs():
 def test_main_refuses_an_unknown_versus_and_repeated_names(tmp_path):
     with pytest.raises(SystemExit, match="not among the controllers"):
         main(["main", "--trials", "1", "--out", str(tmp_path), "--versus", "GNN (K=7)"])
+    with pytest.raises(SystemExit, match="no-communication's rows"):
+        main(["main", "--trials", "1", "--out", str(tmp_path), "--no-communication", "--checkpoint",
+              "GNN (K=2, RL, no communication)=policies/checkpoints/paper-k2.pt"])
     with pytest.raises(SystemExit, match="must differ"):
         main(["main", "--trials", "1", "--out", str(tmp_path), "--checkpoint", "a=policies/checkpoints/paper-k2.pt",
               "--checkpoint", "a=policies/checkpoints/paper-k2-dagger.pt"])
