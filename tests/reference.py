@@ -26,9 +26,6 @@ import numpy as np
 
 from coverage_env.domain import Domain
 
-#: A row centre closer than this fraction of the raster's width to a vertical bisector lies on it.
-TIE_TOLERANCE = 1e-9
-
 
 def pixel_moments(positions, phi, domain: Domain, sensing_radius: float):
     """Per-pixel brute force: (mass, centroid, mass_full, centroid_full, cost) of every cell."""
@@ -84,8 +81,9 @@ def row_intervals(positions, domain: Domain, sensing_radius: float):
                     high[i] = np.minimum(high[i], bound)
                 else:
                     low[i] = np.maximum(low[i], bound)
-            else:  # vertical bisector: the whole row is in or out; a row on it goes to the lower index
-                tie = np.abs(xk - mx) <= TIE_TOLERANCE * (x1 - x0)
+            else:  # vertical bisector: the whole row is in or out; a row exactly on it (in floating
+                # point, as the kernel decides) goes to the lower index
+                tie = rhs == 0
                 out = (rhs < 0) & ~tie if i < j else (rhs < 0) | tie
                 high[i] = np.where(out, -np.inf, high[i])
     half = np.sqrt(np.maximum(sensing_radius**2 - (xk[None, :] - p[:, :1]) ** 2, 0.0))
@@ -141,7 +139,10 @@ def boundary_pixel_mass(positions, phi, domain: Domain, sensing_radius: float):
     On row k the labelling and the row integral agree on every pixel except the (at most two) that
     hold an end of the cell's interval. Such a pixel is labelled in iff its centre is in the
     interval; with one end inside it the two differ by at most half its mass, φ h² / 2 (with both
-    ends inside by at most its mass, which the two half-masses still bound).
+    ends inside by at most its mass, which the two half-masses still bound). A row whose centre
+    lies on a vertical bisector (robots at equal y) up to rounding may go to either robot in the
+    labelling, which computes pixel centres by other floating-point operations: its whole mass is
+    added to both robots' bounds.
     """
     h = domain.resolution
     y0 = domain.bounds[1]
@@ -154,4 +155,13 @@ def boundary_pixel_mass(positions, phi, domain: Domain, sensing_radius: float):
     for end in (low, high):
         j = np.clip(np.floor((np.clip(end, y0, y0 + ny * h) - y0) / h).astype(np.int64), 0, ny - 1)
         bound += np.where(nonempty, 0.5 * np.asarray(phi)[k, j] * h * h, 0.0).sum(axis=-1)
+    p = np.asarray(positions, dtype=float)
+    x0, _, x1, _ = domain.bounds
+    xk = x0 + (np.arange(domain.shape[0]) + 0.5) * h
+    row_mass = np.asarray(phi, dtype=float).sum(axis=1) * h * h
+    for i in range(len(p)):
+        for j in range(len(p)):
+            if j != i and p[i, 1] == p[j, 1] and p[i, 0] != p[j, 0]:
+                on = np.abs(xk - 0.5 * (p[i, 0] + p[j, 0])) <= 1e-9 * (x1 - x0)
+                bound[i] += row_mass[on].sum()
     return bound

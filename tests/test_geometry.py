@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import Delaunay, Voronoi
 
@@ -568,6 +568,9 @@ def configurations(draw):
 
 @settings(max_examples=200, deadline=None)
 @given(configurations())
+# A vertical bisector at x = 1.9 one rounding below the row centre 9.5 · 0.2: the row is beyond it
+# for robot 0, not on it (found by hypothesis).
+@example(configuration=(np.array([[1.8, 0.0], [2.0, 0.0]]), INF, 0))
 def test_properties(configuration):
     p, radius, seed = configuration
     setup = mixture(0.2, seed)
