@@ -57,7 +57,7 @@ def row_intervals(positions, domain: Domain, sensing_radius: float):
     p = np.asarray(positions, dtype=float)
     n = len(p)
     h = domain.resolution
-    x0, y0, x1, y1 = domain.bounds
+    x0, y0, _, y1 = domain.bounds
     xk = x0 + (np.arange(domain.shape[0]) + 0.5) * h
     low = np.full((n, len(xk)), y0)
     high = np.full((n, len(xk)), y1)
