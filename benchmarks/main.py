@@ -99,19 +99,14 @@ def run(args: argparse.Namespace) -> None:
     if len(set(names)) < len(names):
         raise SystemExit(f"--checkpoint names must differ, got {names}")
     kept = [name for name in CHECKPOINTS if not args.controllers or name in args.controllers]
-    learned = [*kept, *names]
-    silent = [without_communication(name) for name in learned] if args.no_communication else []
-    if set(silent) & set(learned):
-        raise SystemExit(f"--checkpoint names {sorted(set(silent) & set(learned))} are --no-communication's rows")
-    if args.versus is not None and args.versus not in ["Lloyd", *learned, *silent, "Expert"]:
-        known = ", ".join(["Lloyd", *learned, *silent, "Expert"])
-        raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {known}")
-    policies = controllers(kept)
-    expert = policies.pop("Expert")
-    policies.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
+    shipped = controllers(kept)
+    learned = {name: shipped[name] for name in kept}
+    learned.update({name: GNNPolicy.from_checkpoint(path, expected_config=config) for name, path in args.checkpoint})
     if args.no_communication:
-        policies = _with_ablations(policies)
-    policies["Expert"] = expert
+        learned = _with_ablations(learned)
+    policies = {"Lloyd": shipped["Lloyd"], **learned, "Expert": shipped["Expert"]}
+    if args.versus is not None and args.versus not in policies:
+        raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {', '.join(policies)}")
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
     comparison = compare_to_baselines(results, versus=args.versus)
@@ -137,18 +132,15 @@ def run(args: argparse.Namespace) -> None:
     print(f"wrote {args.out / 'results.md'}, {picture}")
 
 
-def _with_ablations(policies: dict) -> dict:
-    """`policies` with each GNN followed by its communication ablation (the same weights, action
-    gain and edge radius, with every edge removed)."""
-    from policies.gnn import GNNPolicy
-
+def _with_ablations(learned: dict) -> dict:
+    """The GNNs `learned`, each followed by its communication ablation (`GNNPolicy.copy`)."""
+    clash = sorted(set(map(without_communication, learned)) & set(learned))
+    if clash:
+        raise SystemExit(f"--checkpoint names {clash} are --no-communication's rows")
     ablated = {}
-    for name, policy in policies.items():
+    for name, policy in learned.items():
         ablated[name] = policy
-        if isinstance(policy, GNNPolicy):
-            ablated[without_communication(name)] = GNNPolicy(policy.model, communication=False,
-                                                             action_gain=policy.action_gain,
-                                                             edge_radius=policy.edge_radius)
+        ablated[without_communication(name)] = policy.copy(communication=False)
     return ablated
 
 

@@ -124,11 +124,8 @@ class ResolvedModel:
 
     def policy_copy(self, communication: bool = True, action_gain: float | None = None) -> GNNPolicy:
         """A fresh policy around the same weights (e.g. with communication ablated), with the
-        model's own action gain unless `action_gain` is given."""
-        gain = self.policy.action_gain if action_gain is None else action_gain
-        policy = GNNPolicy(self.policy.model, communication=communication, action_gain=gain)
-        policy.metadata = self.policy.metadata
-        return policy
+        model's own action gain unless `action_gain` is given (`GNNPolicy.copy`)."""
+        return self.policy.copy(communication=communication, action_gain=action_gain)
 
     def describe(self) -> dict[str, Any]:
         training = (self.policy.metadata or {}).get("training", {})

@@ -66,13 +66,14 @@ _NEGLIGIBLE = 1e-12
 # Robot-rows (robots x the rows each one's computation spans: the raster's for the Voronoi
 # moments, the window's for the explored maps) from which a kernel spreads the robots of a
 # single configuration (the moments), of fewer than `_BATCH_THREADS` (the explored-map moments)
-# or of any batch (the local maps) over numba's threads. On the idle 2-core
-# development machine the moments of one 1024-row configuration of 32 robots (CoverageControl's
-# world) take 0.32 ms over two threads against 0.59 ms serial; the paper's world (10 robots, 80
-# rows) stays serial. Every robot is computed by one thread, in the serial order: the results do
-# not depend on the thread count. Where other processes already hold every core, waking threads
-# waits for time slices (the same configuration took 12.9 ms at load 7): run such processes with
-# NUMBA_NUM_THREADS=1 (or `numba.set_num_threads(1)`), which keeps every kernel serial.
+# or of any batch (the local maps) over numba's threads. On the idle 2-core development machine
+# this made a CoverageControl-v0 step (32 robots, 1024 rows) about 1.6x faster
+# (results/perf/spread-threads-ab.txt); the paper's world (10 robots, 80 rows) stays serial.
+# Every robot is computed by one thread, in the serial order: the results do not depend on the
+# thread count. Where other processes already hold every core, waking threads waits for time
+# slices (one such 32-robot configuration took 12.9 ms at load 7, 0.47 ms serial): run such
+# processes with NUMBA_NUM_THREADS=1 (or `numba.set_num_threads(1)`), which keeps every kernel
+# serial.
 _LARGE_CONFIGURATION = 2**13
 # Batches of at least this many configurations spread the configurations over the threads.
 _BATCH_THREADS = 4
@@ -550,14 +551,21 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, squar
     nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
     cells = _cell_arrays(n)
-    work = _cell_workspace(n)
-    for i in range(n):
-        _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency)
+    acc = np.zeros((n, _COLUMNS))
+    _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, cells, adjacency, acc, square, 0, 1)
     if graph:
         _link_coincident(owner, adjacency)
-    acc = np.zeros((n, _COLUMNS))
-    _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square)
     _finish(p, h, radius, acc, out)
+
+
+@numba.njit(cache=True)
+def _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, cells, adjacency, acc, square, first, stride):
+    """Clip and integrate the cells of robots `first`, `first` + `stride`, ... (one workspace)."""
+    n = p.shape[0]
+    work = _cell_workspace(n)
+    for i in range(first, n, stride):
+        _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency)
+    _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square, first, stride)
 
 
 @numba.njit(cache=True)
@@ -606,10 +614,7 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     acc = np.zeros((n, _COLUMNS))
     stride = max(1, min(threads, n))
     for t in numba.prange(stride):
-        work = _cell_workspace(n)
-        for i in range(t, n, stride):
-            _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency)
-        _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square, t, stride)
+        _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, cells, adjacency, acc, square, t, stride)
     if graph:
         _link_coincident(owner, adjacency)
     _finish(p, h, radius, acc, out)

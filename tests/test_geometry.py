@@ -603,7 +603,7 @@ def test_properties(configuration):
 def test_one_large_configuration_spread_over_threads_equals_the_serial_kernel(monkeypatch):
     from coverage_env import geometry
 
-    monkeypatch.setattr(geometry, "_LARGE_CONFIGURATION", 4096)  # spread this 24-robot, 512-row case
+    monkeypatch.setattr(geometry, "_spread_threads", lambda robot_rows: 3)  # three strides, whatever the cores
 
     domain = Domain.rectangle(64.0, 64.0, 0.125)
     rng = np.random.default_rng(5)

@@ -45,7 +45,7 @@ Public API
 `GNNPolicy(model, communication=True)`         the policy protocol: `reset(env)`, `act(obs, infos)`,
                                                `reset_batch(sim)`, `act_batch(sim)` or
                                                `act_batch(features, adjacency, positions)`,
-                                               `set_communication(flag)`,
+                                               `set_communication(flag)`, `copy(...)`,
                                                `from_checkpoint(path)`, `pretrained(name)`
 `save_checkpoint(path, model, metadata)`       one ``.pt`` file (see below)
 `load_checkpoint(path, expected_config=None)`  -> (model, metadata); `ValueError` on any mismatch

@@ -118,6 +118,16 @@ class GNNPolicy:
         return cls.from_checkpoint(directory / f"{name}.pt", communication=communication, expected_config=expected_config,
                                    action_gain=action_gain)
 
+    def copy(self, communication: bool | None = None, action_gain: float | None = None) -> "GNNPolicy":
+        """A fresh policy around the same weights, with this one's action gain, edge radius and
+        metadata, and communication (e.g. ``copy(communication=False)``: the ablation) and action
+        gain as given."""
+        policy = GNNPolicy(self.model, communication=self.communication if communication is None else communication,
+                           action_gain=self.action_gain if action_gain is None else action_gain,
+                           edge_radius=self.edge_radius)
+        policy.metadata = self.metadata
+        return policy
+
     # -- protocol
     def set_communication(self, enabled: bool) -> None:
         """Enable or ablate (S = 0) inter-robot communication for subsequent actions."""
