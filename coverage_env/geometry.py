@@ -329,9 +329,19 @@ def _clip(xs, ys, tags, count, ax, ay, bound, tag, out_x, out_y, out_tags):
 
 
 @numba.njit(cache=True, inline="always")
-def _edge(table, k, j):
-    """The four values of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
-    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1)]
+def _cuts(xs, ys, count, ax, ay, bound):
+    """Whether {ax·x + ay·y <= bound} cuts the polygon, i.e. `_clip` would change it."""
+    for k in range(count):
+        if ax * xs[k] + ay * ys[k] - bound > 0.0:
+            return True
+    return False
+
+
+@numba.njit(cache=True, inline="always")
+def _entry(table, k, j, column):
+    """Column `column` of pixel edge j of raster row k in blocked row tables (`density.row_tables`).
+    Scalars only: a view of the edge's four values would cost a reference count per read."""
+    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1), column]
 
 
 @numba.njit(cache=True)
@@ -353,11 +363,10 @@ def _row_integrals(table, k, y, y0, h, inv_h, last):
     elif j > last:
         j = last
     edge = y0 + j * h
-    entry = _edge(table, k, j)
-    value = entry[3]
-    f0 = entry[0] + value * (y - edge)
-    f1 = entry[1] + value * (y * y - edge * edge) * 0.5
-    f2 = entry[2] + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
+    value = _entry(table, k, j, 3)
+    f0 = _entry(table, k, j, 0) + value * (y - edge)
+    f1 = _entry(table, k, j, 1) + value * (y * y - edge * edge) * 0.5
+    f2 = _entry(table, k, j, 2) + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
     return f0, f1, f2
 
 
@@ -416,6 +425,8 @@ def _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency):
         dx = p[j, 0] - px
         dy = p[j, 1] - py
         bound = dx * (px + 0.5 * dx) + dy * (py + 0.5 * dy)
+        if not _cuts(ax_, ay_, count, dx, dy, bound):
+            continue
         count = _clip(ax_, ay_, at_, count, dx, dy, bound, j, bx_, by_, bt_)
         ax_, bx_ = bx_, ax_
         ay_, by_ = by_, ay_
@@ -667,17 +678,24 @@ def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, 
     last = last_edge - 1
     y1 = y0 + last_edge * h
     row_variance = h * h / 12.0
+    # Each cell's row intervals are found first, then integrated: the integration loop, free of
+    # the bisector loops, keeps more rows' table reads in flight.
+    lows = np.empty(table.shape[1])
+    highs = np.empty(table.shape[1])
     for i in range(first, p.shape[0], stride):
         px = p[i, 0]
         py = p[i, 1]
         mass_full = x_full = y_full = cost = 0.0
         mass = x_moment = y_moment = 0.0
         for k in range(k_low[i], k_high[i] + 1):
+            lows[k], highs[k] = _row_interval(i, x0 + (k + 0.5) * h, y0, y1, lower, n_lower, upper, n_upper)
+        for k in range(k_low[i], k_high[i] + 1):
             xc = x0 + (k + 0.5) * h
-            low, high = _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper)
+            low = lows[k]
+            high = highs[k]
             if not low < high:
                 continue
-            negligible = _NEGLIGIBLE * _edge(table, k, last_edge)[0]
+            negligible = _NEGLIGIBLE * _entry(table, k, last_edge, 0)
             a0, a1, a2 = _row_integrals(table, k, low, y0, h, inv_h, last)
             b0, b1, b2 = _row_integrals(table, k, high, y0, h, inv_h, last)
             m0 = b0 - a0
