@@ -119,6 +119,7 @@ class CoverageEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(self.config.n_robots)]
         self.agents: list[str] = []
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
+        self._names = np.array(self.possible_agents, dtype=object)
         self._observation_space = self._make_observation_space()
         max_speed = np.float32(self.config.max_speed)
         self._action_space = spaces.Box(-max_speed, max_speed, shape=(2,), dtype=np.float32)
@@ -179,7 +180,7 @@ class CoverageEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         joint = self.validate_actions(actions)
-        reward = float(self.sim.step(joint[None])[0])
+        reward = float(self.sim._advance(joint[None])[0])
         self.trails.append(self.positions)
         truncated = bool(self.sim.truncated()[0])
         agents = self.agents
@@ -288,17 +289,11 @@ class CoverageEnv(ParallelEnv):
     def _infos(self) -> dict[str, dict]:
         moments = self.sim.moments
         starts, targets, displacements = neighbour_lists(moments.adjacency[0], self.sim.positions[0])
-        names = list(map(self.possible_agents.__getitem__, targets))
-        masses = moments.mass[0].tolist()
-        centroids = moments.centroid[0].copy()
+        names = self._names[targets].tolist()
+        rows = zip(self.possible_agents, starts, starts[1:], moments.mass[0].tolist(), moments.centroid[0].copy())
         return {
-            agent: {
-                "neighbours": names[starts[i] : starts[i + 1]],
-                "displacements": displacements[starts[i] : starts[i + 1]],
-                "mass": masses[i],
-                "centroid": centroids[i],
-            }
-            for i, agent in enumerate(self.possible_agents)
+            agent: {"neighbours": names[a:b], "displacements": displacements[a:b], "mass": mass, "centroid": centroid}
+            for agent, a, b, mass, centroid in rows
         }
 
     def _check_agent(self, agent: str) -> None:

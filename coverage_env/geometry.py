@@ -266,12 +266,13 @@ def _limit_range(adjacency, positions, radius, envs):
                     adjacency[b, i, j] = np.sqrt(dx * dx + dy * dy) < radius
 
 
-def neighbour_lists(adjacency: np.ndarray, positions: np.ndarray) -> tuple[list[int], list[int], np.ndarray]:
+def neighbour_lists(adjacency: np.ndarray, positions: np.ndarray) -> tuple[list[int], np.ndarray, np.ndarray]:
     """One graph (N, N) in compressed rows: robot i's neighbours are ``targets[starts[i]:starts[i + 1]]``
-    (increasing), at displacements p_j - p_i in the same rows of `displacements` (E, 2)."""
+    (increasing; `targets` (E,) int64), at displacements p_j - p_i in the same rows of
+    `displacements` (E, 2)."""
     starts, targets, displacements = _neighbour_lists(np.ascontiguousarray(adjacency, dtype=np.bool_),
                                                       np.ascontiguousarray(positions, dtype=np.float64))
-    return starts.tolist(), targets.tolist(), displacements
+    return starts.tolist(), targets, displacements
 
 
 @numba.njit(cache=True)

@@ -104,6 +104,8 @@ class CoverageSim:
         self.rngs = [np.random.default_rng() for _ in range(b)]
         self.fixed_density = None if config.density is None else normalize(config.density, self.domain)
         x0, y0, x1, y1 = self.domain.bounds
+        self._lower_left, self._upper_right = np.array([x0, y0]), np.array([x1, y1])
+        self._every_env = np.arange(b)
         self._feature_bounds = (
             np.array([-(x1 - x0), -(y1 - y0), 0.0], dtype=np.float32),
             np.array([x1 - x0, y1 - y0, 1.0], dtype=np.float32),
@@ -240,15 +242,19 @@ class CoverageSim:
         not finite, and `RuntimeError` if an environment was never reset; the state is then
         left untouched.
         """
+        return self._advance(self.validate_actions(actions))
+
+    def _advance(self, actions: np.ndarray) -> np.ndarray:
+        """`step` with `actions` that `validate_actions` (or the same checks of a wrapper) passed."""
         if not self.started.all():
             raise RuntimeError(f"step() before reset() of environment(s) {np.flatnonzero(~self.started).tolist()}")
-        actions = clip_speed(self.validate_actions(actions), self.config.max_speed)
+        actions = clip_speed(actions, self.config.max_speed)
         self.positions = self.constrain_motion(self.positions, self.positions + actions)
         self.steps += 1
         self.previous_reward = self.reward.copy()
         if self.config.memory:
-            self._explore(np.arange(self.n_envs))
-        self._update(np.arange(self.n_envs))
+            self._explore(self._every_env)
+        self._update(self._every_env)
         return self.rewards()
 
     def validate_actions(self, actions: Any) -> np.ndarray:
@@ -268,8 +274,7 @@ class CoverageSim:
 
     def constrain_motion(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Where robots moving in straight lines from `start` to `target` end up inside the domain."""
-        x0, y0, x1, y1 = self.domain.bounds
-        clipped = np.minimum(np.maximum(target, (x0, y0)), (x1, y1))
+        clipped = np.minimum(np.maximum(target, self._lower_left), self._upper_right)
         if self.domain.is_box:
             return clipped
         samples = max(2, int(np.ceil(4 * self.config.max_speed / self.domain.resolution)) + 1)
