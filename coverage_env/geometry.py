@@ -50,6 +50,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from coverage_env.density import TABLE_BLOCK, TABLE_BLOCK_SHIFT
 
@@ -178,8 +180,8 @@ def lloyd_iterations(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Full-information Lloyd iterations p <- c(p) (whole Voronoi cells, r = ∞) on B configurations.
 
-    Each configuration iterates on its own, in one compiled loop (configurations spread over the
-    threads), until its largest coordinate step max_i ||p_i - c_i||_∞ falls below `tolerance`
+    Each configuration iterates on its own, in one compiled loop (each thread takes the next
+    configuration left), until its largest coordinate step max_i ||p_i - c_i||_∞ falls below `tolerance`
     (that last step is taken) or after `max_iterations`. The centroids are those `cell_moments`
     computes, bit for bit; no graph and no costs are computed.
 
@@ -202,7 +204,7 @@ def lloyd_iterations(
     iterations = np.zeros(batch, dtype=np.int64)
     _start_threads()
     _lloyd_batch(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution), int(max_iterations),
-                 float(tolerance), iterations)
+                 float(tolerance), iterations, numba.get_num_threads())
     return positions, iterations
 
 
@@ -609,9 +611,28 @@ def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
 
 
 @numba.njit(cache=True, parallel=True)
-def _lloyd_batch(positions, slots, tables, x0, y0, h, max_iterations, tolerance, iterations):
-    for b in numba.prange(positions.shape[0]):
-        iterations[b] = _lloyd_one(positions[b], tables[slots[b]], x0, y0, h, max_iterations, tolerance)
+def _lloyd_batch(positions, slots, tables, x0, y0, h, max_iterations, tolerance, iterations, threads):
+    """Each thread takes the next configuration not yet taken until none is left: runs differ in
+    length (a try stops when it has converged), so a fixed share per thread would leave threads idle."""
+    taken = np.zeros(1, dtype=np.int64)
+    for _ in numba.prange(threads):
+        b = _take(taken)
+        while b < positions.shape[0]:
+            iterations[b] = _lloyd_one(positions[b], tables[slots[b]], x0, y0, h, max_iterations, tolerance)
+            b = _take(taken)
+
+
+@intrinsic
+def _take(typingctx, counter):
+    """counter[0] += 1 as one atomic operation; returns the value before."""
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        pointer = cgutils.get_item_pointer(context, builder, signature.args[0], array,
+                                           [context.get_constant(numba.types.intp, 0)])
+        return builder.atomic_rmw("add", pointer, context.get_constant(numba.types.int64, 1), "monotonic")
+
+    return numba.types.int64(counter), codegen
 
 
 @numba.njit(cache=True, parallel=True)
