@@ -342,8 +342,7 @@ def _cuts(xs, ys, count, ax, ay, bound):
 
 @numba.njit(cache=True, inline="always")
 def _entry(table, k, j, column):
-    """Column `column` of pixel edge j of raster row k in blocked row tables (`density.row_tables`).
-    Scalars only: a view of the edge's four values would cost a reference count per read."""
+    """Column `column` of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
     return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1), column]
 
 
@@ -700,8 +699,8 @@ def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, 
     last = last_edge - 1
     y1 = y0 + last_edge * h
     row_variance = h * h / 12.0
-    # Each cell's row intervals are found first, then integrated: the integration loop, free of
-    # the bisector loops, keeps more rows' table reads in flight.
+    # Each cell's row intervals are found in a loop of their own, then integrated: the same sums in
+    # the same order as one loop doing both, which ran slower.
     lows = np.empty(table.shape[1])
     highs = np.empty(table.shape[1])
     for i in range(first, p.shape[0], stride):
