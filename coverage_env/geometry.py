@@ -125,7 +125,7 @@ def cell_moments(
     """Moments of the Voronoi cells of `positions` (B, N, 2) on the density rasters.
 
     Args:
-        positions: (B, N, 2) robot positions (a (N, 2) array is treated as B = 1).
+        positions: (B, N, 2) finite robot positions (a (N, 2) array is treated as B = 1).
         tables: (S, *density.table_shape(nx, ny)) row tables of S density rasters (`density.row_tables`).
         origin, resolution: the raster's lower-left corner and pixel side.
         sensing_radius: r of the disks for `mass` and `centroid` (math.inf for none).
@@ -186,7 +186,7 @@ def lloyd_iterations(
     computes, bit for bit; no graph and no costs are computed.
 
     Args:
-        starts: (B, N, 2) initial configurations.
+        starts: (B, N, 2) finite initial configurations.
         tables, origin, resolution, slots: as for `cell_moments`.
         max_iterations: the most iterations per configuration (>= 0).
         tolerance: the step below which a configuration stops (0: always `max_iterations`).
@@ -333,7 +333,8 @@ def _clip(xs, ys, tags, count, ax, ay, bound, tag, out_x, out_y, out_tags):
 
 @numba.njit(cache=True, inline="always")
 def _cuts(xs, ys, count, ax, ay, bound):
-    """Whether {ax·x + ay·y <= bound} cuts the polygon, i.e. `_clip` would change it."""
+    """Whether {ax·x + ay·y <= bound} cuts the polygon (finite coordinates), i.e. `_clip` would
+    change it."""
     for k in range(count):
         if ax * xs[k] + ay * ys[k] - bound > 0.0:
             return True

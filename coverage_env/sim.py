@@ -242,12 +242,12 @@ class CoverageSim:
         not finite, and `RuntimeError` if an environment was never reset; the state is then
         left untouched.
         """
+        self._require_started()
         return self._advance(self.validate_actions(actions))
 
     def _advance(self, actions: np.ndarray) -> np.ndarray:
         """`step` with `actions` that `validate_actions` (or the same checks of a wrapper) passed."""
-        if not self.started.all():
-            raise RuntimeError(f"step() before reset() of environment(s) {np.flatnonzero(~self.started).tolist()}")
+        self._require_started()
         actions = clip_speed(actions, self.config.max_speed)
         self.positions = self.constrain_motion(self.positions, self.positions + actions)
         self.steps += 1
@@ -256,6 +256,10 @@ class CoverageSim:
             self._explore(self._every_env)
         self._update(self._every_env)
         return self.rewards()
+
+    def _require_started(self) -> None:
+        if not self.started.all():
+            raise RuntimeError(f"step() before reset() of environment(s) {np.flatnonzero(~self.started).tolist()}")
 
     def validate_actions(self, actions: Any) -> np.ndarray:
         """(B, N, 2) float64 `actions`, or `ValueError` naming the first bad environment and robot."""
