@@ -149,7 +149,7 @@ class CoverageVectorEnv(VectorEnv):
     def step(self, actions: Any):
         joint = _joint_actions(actions, self.sim)
         joint[self._needs_reset] = 0.0
-        rewards = self.sim._advance(joint)
+        rewards = self.sim.step(joint)
         truncated = self.sim.truncated()
         restarting = np.flatnonzero(self._needs_reset)
         if len(restarting):

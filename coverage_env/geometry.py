@@ -204,7 +204,7 @@ def lloyd_iterations(
     iterations = np.zeros(batch, dtype=np.int64)
     _start_threads()
     _lloyd_batch(positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution), int(max_iterations),
-                 float(tolerance), iterations, numba.get_num_threads())
+                 float(tolerance), iterations, numba.get_num_threads())  # not callable in a cached kernel
     return positions, iterations
 
 
@@ -342,9 +342,9 @@ def _cuts(xs, ys, count, ax, ay, bound):
 
 
 @numba.njit(cache=True, inline="always")
-def _entry(table, k, j, column):
-    """Column `column` of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
-    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1), column]
+def _edge(table, k, j):
+    """The four values of pixel edge j of raster row k in blocked row tables (`density.row_tables`)."""
+    return table[j >> TABLE_BLOCK_SHIFT, k, j & (TABLE_BLOCK - 1)]
 
 
 @numba.njit(cache=True)
@@ -366,10 +366,11 @@ def _row_integrals(table, k, y, y0, h, inv_h, last):
     elif j > last:
         j = last
     edge = y0 + j * h
-    value = _entry(table, k, j, 3)
-    f0 = _entry(table, k, j, 0) + value * (y - edge)
-    f1 = _entry(table, k, j, 1) + value * (y * y - edge * edge) * 0.5
-    f2 = _entry(table, k, j, 2) + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
+    entry = _edge(table, k, j)
+    value = entry[3]
+    f0 = entry[0] + value * (y - edge)
+    f1 = entry[1] + value * (y * y - edge * edge) * 0.5
+    f2 = entry[2] + value * (y * y * y - edge * edge * edge) * (1.0 / 3.0)
     return f0, f1, f2
 
 
@@ -717,7 +718,7 @@ def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, 
             high = highs[k]
             if not low < high:
                 continue
-            negligible = _NEGLIGIBLE * _entry(table, k, last_edge, 0)
+            negligible = _NEGLIGIBLE * _edge(table, k, last_edge)[0]
             a0, a1, a2 = _row_integrals(table, k, low, y0, h, inv_h, last)
             b0, b1, b2 = _row_integrals(table, k, high, y0, h, inv_h, last)
             m0 = b0 - a0

@@ -104,8 +104,6 @@ class CoverageSim:
         self.rngs = [np.random.default_rng() for _ in range(b)]
         self.fixed_density = None if config.density is None else normalize(config.density, self.domain)
         x0, y0, x1, y1 = self.domain.bounds
-        self._lower_left, self._upper_right = np.array([x0, y0]), np.array([x1, y1])
-        self._every_env = np.arange(b)
         self._feature_bounds = (
             np.array([-(x1 - x0), -(y1 - y0), 0.0], dtype=np.float32),
             np.array([x1 - x0, y1 - y0, 1.0], dtype=np.float32),
@@ -242,24 +240,21 @@ class CoverageSim:
         not finite, and `RuntimeError` if an environment was never reset; the state is then
         left untouched.
         """
-        self._require_started()
+        if not self.started.all():
+            raise RuntimeError(f"step() before reset() of environment(s) {np.flatnonzero(~self.started).tolist()}")
         return self._advance(self.validate_actions(actions))
 
     def _advance(self, actions: np.ndarray) -> np.ndarray:
-        """`step` with `actions` that `validate_actions` (or the same checks of a wrapper) passed."""
-        self._require_started()
+        """`step` on environments that were all reset, with `actions` that passed the checks of
+        `validate_actions` (`CoverageEnv` validates its own and steps only after a reset)."""
         actions = clip_speed(actions, self.config.max_speed)
         self.positions = self.constrain_motion(self.positions, self.positions + actions)
         self.steps += 1
         self.previous_reward = self.reward.copy()
         if self.config.memory:
-            self._explore(self._every_env)
-        self._update(self._every_env)
+            self._explore(np.arange(self.n_envs))
+        self._update(np.arange(self.n_envs))
         return self.rewards()
-
-    def _require_started(self) -> None:
-        if not self.started.all():
-            raise RuntimeError(f"step() before reset() of environment(s) {np.flatnonzero(~self.started).tolist()}")
 
     def validate_actions(self, actions: Any) -> np.ndarray:
         """(B, N, 2) float64 `actions`, or `ValueError` naming the first bad environment and robot."""
@@ -278,7 +273,8 @@ class CoverageSim:
 
     def constrain_motion(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Where robots moving in straight lines from `start` to `target` end up inside the domain."""
-        clipped = np.minimum(np.maximum(target, self._lower_left), self._upper_right)
+        x0, y0, x1, y1 = self.domain.bounds
+        clipped = np.minimum(np.maximum(target, (x0, y0)), (x1, y1))
         if self.domain.is_box:
             return clipped
         samples = max(2, int(np.ceil(4 * self.config.max_speed / self.domain.resolution)) + 1)
