@@ -259,11 +259,14 @@ class CoverageConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> "CoverageConfig":
-        """Build a config from keyword arguments; an unknown keyword is a `ValueError`."""
+        """Build a config from keyword arguments; an unknown keyword is a `TypeError` worded as
+        Python's own ("got an unexpected keyword argument 'x'"), listing the known fields."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:
-            raise ValueError(f"unknown CoverageConfig field(s) {unknown}; known fields: {sorted(known)}")
+            more = f" (and {unknown[1:]})" if len(unknown) > 1 else ""
+            raise TypeError(f"CoverageConfig got an unexpected keyword argument {unknown[0]!r}{more}; "
+                            f"known fields: {sorted(known)}")
         return cls(**kwargs)
 
     def replace(self, **changes: Any) -> "CoverageConfig":
@@ -292,7 +295,7 @@ class CoverageConfig:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> "CoverageConfig":
-        """Inverse of `to_json`."""
+        """Inverse of `to_json`; stored data with an unknown field is a `ValueError`."""
         data = dict(data)
         for name in ("sensing_radius", "comm_radius", "truncation"):
             if data.get(name) == "inf":
@@ -308,7 +311,10 @@ class CoverageConfig:
         for name in ("sigma_range", "peak_range"):
             if data.get(name) is not None:
                 data[name] = tuple(data[name])
-        return cls.from_kwargs(**data)
+        try:
+            return cls.from_kwargs(**data)
+        except TypeError as error:  # an unknown field: bad data, not a bad call
+            raise ValueError(str(error)) from None
 
 
 def is_real(value: Any) -> bool:

@@ -89,8 +89,8 @@ class CoverageEnv(ParallelEnv):
     (`width`, `length`, `domain`, `resolution`, `n_robots`, `sensing_radius`, `max_speed`,
     `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `obs_mode`,
     `max_neighbours`, `edge_scale`, `comm_radius`, `sensor`, `sensor_size`, `memory`,
-    `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown or
-    invalid one raises `ValueError`. With a finite `comm_radius` the graph (infos, dict
+    `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown one
+    raises `TypeError` (as Python does), an invalid value `ValueError`. With a finite `comm_radius` the graph (infos, dict
     observations, `graph()`) keeps only Voronoi neighbours closer than it.
     `render_mode` is "rgb_array" or "human".
 

@@ -1,5 +1,5 @@
 """`CoverageConfig`: validation (every invalid value is a `ValueError` naming field and value),
-unknown keywords, the JSON round trip and immutability."""
+unknown keywords (a `TypeError`, as Python's), the JSON round trip and immutability."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import json
 import math
 import re
 
+import gymnasium
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -107,21 +108,37 @@ def test_domain_object_with_other_resolution_is_rejected():
     ids=["parallel_env", "from_kwargs", "replace", "parallel_env(n_envs)"],
 )
 def test_unknown_keyword_is_rejected(build):
-    with pytest.raises(ValueError) as error:
+    # Python's wording, which callers such as TorchRL's GymEnv match on, and the known fields
+    with pytest.raises(TypeError, match=r"unexpected keyword argument '(foo|n_envs)'; known fields: \[.*'n_robots'"):
         build()
-    assert "foo" in str(error.value) or "n_envs" in str(error.value), str(error.value)
-    assert "unknown" in str(error.value)
 
 
 def test_unknown_keyword_through_gymnasium_entry_points():
     from coverage_env.centralized import CoverageGymEnv, CoverageVectorEnv
 
-    with pytest.raises(ValueError, match="foo"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'foo'"):
         CoverageGymEnv(foo=1)
-    with pytest.raises(ValueError, match="foo"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'foo'"):
         CoverageVectorEnv(num_envs=2, foo=1)
-    with pytest.raises(ValueError, match="n_envs"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'n_envs'"):
         CoverageVectorEnv(num_envs=2, n_envs=3)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'frameskip'"):
+        gymnasium.make("coverage_env/Coverage-v0", frameskip=4)
+
+
+def test_several_unknown_keywords_are_all_named():
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'bar' \(and \['foo'\]\)"):
+        CoverageConfig.from_kwargs(foo=1, bar=2)
+
+
+def test_stored_config_with_an_unknown_field_is_a_value_error():
+    with pytest.raises(ValueError, match="unexpected keyword argument 'foo'"):
+        CoverageConfig.from_json({**CoverageConfig().to_json(), "foo": 1})
+
+
+def test_a_bad_value_stays_a_value_error():
+    with pytest.raises(ValueError, match="CoverageConfig.n_robots"):
+        CoverageConfig.from_kwargs(n_robots=0)
 
 
 def test_valid_edge_cases_are_accepted():

@@ -184,3 +184,27 @@ def test_fixed_shape_infos_match_the_raw_infos():
         assert np.flatnonzero(fixed[agent]["neighbour_mask"]).tolist() == sorted(rows)
         np.testing.assert_array_equal(fixed[agent]["displacements"][rows], info["displacements"])
         assert fixed[agent]["mass"] == info["mass"]
+
+
+def test_torchrl_gym_env_by_id():
+    """TorchRL's `GymEnv` passes ``frameskip`` to the constructor and drops it on Python's
+    "unexpected keyword argument" `TypeError`, doing the frame skip itself."""
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymEnv
+    from torchrl.envs.utils import check_env_specs
+
+    env = GymEnv(ENV_ID, n_robots=3, max_cycles=5)
+    check_env_specs(env)
+    env.set_seed(0)
+    rollout = env.rollout(12, break_when_any_done=False)
+    assert rollout["observation"].shape == (12, 9) and rollout["action"].shape == (12, 6)
+    assert rollout["next", "truncated"].squeeze(-1).nonzero().flatten().tolist() == [4, 9]
+    # the episodes of gymnasium.make's env: set_seed resets with the seed, the rollout resets again
+    reference = gymnasium.make(ENV_ID, n_robots=3, max_cycles=5)
+    reference.reset(seed=0)
+    observation, _ = reference.reset()
+    assert np.abs(observation).sum() > 0
+    np.testing.assert_array_equal(rollout["observation"][0].numpy(), observation)
+    next_observation, reward, *_ = reference.step(rollout["action"][0].numpy())
+    np.testing.assert_array_equal(rollout["next", "observation"][0].numpy(), next_observation)
+    assert rollout["next", "reward"][0].item() == pytest.approx(reward, rel=1e-6)
