@@ -44,7 +44,7 @@ def _joint_actions(actions: Any, sim: CoverageSim) -> np.ndarray:
     """(B, N, 2) actions of every environment of `sim` from the flat joint actions (B, 2N)."""
     batch, n_robots = sim.n_envs, sim.config.n_robots
     try:
-        array = np.asarray(actions, dtype=np.float64)
+        array = np.asarray(actions)
     except (TypeError, ValueError):
         raise ValueError(f"action must be numbers, got {type(actions).__name__}") from None
     if array.size != batch * n_robots * 2:

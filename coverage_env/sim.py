@@ -56,6 +56,7 @@ and robot) and environments never reset, and a J that is not finite raises `Floa
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any, Sequence
 
 import numba
@@ -141,16 +142,16 @@ class CoverageSim:
         """Start new episodes in the environments `env_indices` (default: all).
 
         Args:
-            seeds: one seed (or None, keep drawing from the environment's generator) per reset
-                environment.
+            seeds: one seed (a non-negative integer, or None: keep drawing from the environment's
+                generator) per reset environment.
             positions: optional (len(env_indices), N, 2) start positions, validated to lie in the
                 domain; default: the clustered random start of the config.
+
+        Every argument is checked before any state changes: a refused reset (`ValueError`) leaves
+        the sim as it was.
         """
-        indices = np.arange(self.n_envs) if env_indices is None else np.asarray(env_indices, dtype=np.int64)
-        if seeds is None:
-            seeds = [None] * len(indices)
-        if len(seeds) != len(indices):
-            raise ValueError(f"got {len(seeds)} seeds for {len(indices)} environments")
+        indices = self.validate_env_indices(env_indices)
+        seeds = self.validate_seeds([None] * len(indices) if seeds is None else seeds, len(indices))
         if positions is not None:
             positions = self.validate_positions(positions, len(indices))
         for slot, (b, seed) in enumerate(zip(indices, seeds)):
@@ -187,6 +188,46 @@ class CoverageSim:
             self._explore(indices)
         self._update(indices)
         self.previous_reward[indices] = self.reward[indices]
+
+    def validate_env_indices(self, env_indices: Any) -> np.ndarray:
+        """(K,) int64 environment indices (all of them for None), or `ValueError` if one is not an
+        integer in [0, B) or repeats."""
+        if env_indices is None:
+            return np.arange(self.n_envs)
+        array = np.asarray(env_indices)
+        if array.ndim != 1 or (array.size and array.dtype.kind not in "iu"):
+            raise ValueError(f"env_indices must be a sequence of integers, got {env_indices!r}")
+        array = array.astype(np.int64)
+        outside = (array < 0) | (array >= self.n_envs)
+        if outside.any():
+            raise ValueError(f"env_indices {array[outside].tolist()} outside [0, {self.n_envs})")
+        if len(np.unique(array)) != len(array):
+            raise ValueError(f"env_indices {array.tolist()} name an environment twice")
+        return array
+
+    @staticmethod
+    def validate_seeds(seeds: Any, count: int) -> list[int | None]:
+        """`count` seeds as Python ints (or None), or `ValueError` naming the first seed that is not
+        a non-negative integer (a float such as 1.5 or 2.0, a bool, a negative number)."""
+        try:
+            seeds = list(seeds)
+        except TypeError:
+            raise ValueError(f"seeds must be a sequence of {count} seed(s), got {seeds!r}") from None
+        if len(seeds) != count:
+            raise ValueError(f"got {len(seeds)} seeds for {count} environments")
+        checked: list[int | None] = []
+        for slot, seed in enumerate(seeds):
+            if seed is not None:
+                try:
+                    if isinstance(seed, (bool, np.bool_)):
+                        raise TypeError
+                    seed = operator.index(seed)
+                except TypeError:
+                    raise ValueError(f"seed {seed!r} (position {slot}) must be an integer >= 0 or None") from None
+                if seed < 0:
+                    raise ValueError(f"seed {seed} (position {slot}) must be an integer >= 0 or None")
+            checked.append(seed)
+        return checked
 
     def validate_positions(self, positions: Any, count: int) -> np.ndarray:
         """(count, N, 2) float64 copy of `positions`, or `ValueError` saying what is wrong."""
@@ -257,12 +298,17 @@ class CoverageSim:
         return self.rewards()
 
     def validate_actions(self, actions: Any) -> np.ndarray:
-        """(B, N, 2) float64 `actions`, or `ValueError` naming the first bad environment and robot."""
+        """(B, N, 2) float64 `actions`, or `ValueError` naming the first bad environment and robot.
+        Actions must be real numbers: integer or float arrays (not bool, complex, str or object)."""
         expected = (self.n_envs, self.config.n_robots, 2)
         try:
-            array = np.asarray(actions, dtype=np.float64)
+            array = np.asarray(actions)
         except (TypeError, ValueError):
-            raise ValueError(f"actions must be numbers of shape {expected}, got {type(actions).__name__}") from None
+            array = None
+        if array is None or array.dtype.kind not in "iuf":
+            kind = type(actions).__name__ if array is None else f"{type(actions).__name__} of {array.dtype}"
+            raise ValueError(f"actions must be real numbers (int or float) of shape {expected}, got {kind}")
+        array = array.astype(np.float64, copy=False)
         if array.shape != expected:
             raise ValueError(f"actions must have shape {expected} (environments, robots, 2), got {array.shape}")
         bad = ~np.isfinite(array).all(axis=-1)

@@ -166,11 +166,9 @@ class CoverageTorchRLEnv(EnvBase):
             self._next_seeds = [int(seed) + b for b in range(self.num_envs)]
 
     def reset_with_seeds(self, seeds: Sequence[int]) -> TensorDictBase:
-        """Reset every environment, environment b to the episode of `seeds[b]`."""
-        seeds = [int(s) for s in seeds]
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"reset_with_seeds: got {len(seeds)} seeds for {self.num_envs} environments")
-        self._next_seeds = seeds
+        """Reset every environment, environment b to the episode of `seeds[b]` (an integer >= 0).
+        Bad seeds raise `ValueError` before any state changes (`CoverageSim.validate_seeds`)."""
+        self._next_seeds = self.sim.validate_seeds(seeds, self.num_envs)
         return self.reset()
 
     # --------------------------------------------------------------- episodes

@@ -4,6 +4,7 @@ wrong, or handled by a documented rule, and a fuzz test over the batched paths."
 from __future__ import annotations
 
 import math
+import pickle
 
 import gymnasium
 import numpy as np
@@ -252,3 +253,111 @@ def test_fuzz_vector_env_on_a_non_convex_room(actions, dtype):
     with np.errstate(over="ignore"):
         cast = actions.astype(dtype)
     _check_outcome(lambda: vec.step(cast), vec.sim)
+
+
+# ------------------------------------------------------------------ refused resets change nothing
+#: CoverageControl's task in miniature, with explored maps (the state a half reset corrupted).
+_MEMORY = CoverageConfig.coveragecontrol(width=128.0, length=128.0, n_robots=4, n_peaks=4, sigma_range=(6.0, 9.0),
+                                         sensor_size=16.0, comm_radius=40.0, local_map_size=48.0, max_speed=3.0)
+
+
+def _everything(sim: CoverageSim) -> bytes:
+    """Every attribute of `sim` (arrays, generators' states, moments, explored runs), as bytes."""
+    return pickle.dumps(vars(sim))
+
+
+def _stepped_memory_sim() -> CoverageSim:
+    sim = CoverageSim(_MEMORY, n_envs=2)
+    sim.reset(seeds=[3, 4])
+    sim.step(np.full((2, 4, 2), 1.5))
+    return sim
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"seeds": [1, -1]}, r"seed -1 \(position 1\) must be an integer >= 0"),
+    ({"seeds": [1, 1.5]}, r"seed 1.5 \(position 1\) must be an integer >= 0"),
+    ({"seeds": [2.0, 1]}, r"seed 2.0 \(position 0\)"),
+    ({"seeds": [1, True]}, r"seed True \(position 1\)"),
+    ({"seeds": ["1", 2]}, r"seed '1' \(position 0\)"),
+    ({"seeds": 7}, "seeds must be a sequence"),
+    ({"seeds": [1, 2, 3]}, "got 3 seeds for 2 environments"),
+    ({"seeds": [1], "env_indices": [2]}, r"env_indices \[2\] outside \[0, 2\)"),
+    ({"seeds": [1, 2], "env_indices": [1, 1]}, "name an environment twice"),
+    ({"seeds": [1], "env_indices": [0.5]}, "env_indices must be a sequence of integers"),
+    ({"seeds": [1, 2], "positions": np.full((2, 4, 2), -5.0)}, "outside the domain"),
+], ids=["negative", "fraction", "float", "bool", "str", "not-a-sequence", "count", "index-range", "index-twice",
+        "index-float", "positions"])
+def test_a_refused_reset_leaves_the_sim_exactly_as_it_was(kwargs, match):
+    sim, twin = _stepped_memory_sim(), _stepped_memory_sim()
+    before = _everything(sim)
+    assert before == _everything(twin)
+    with pytest.raises(ValueError, match=match):
+        sim.reset(**kwargs)
+    assert _everything(sim) == before
+    # and it goes on exactly as the sim that was never asked: same explored maps, same rewards
+    actions = np.full((2, 4, 2), -2.0)
+    np.testing.assert_array_equal(sim.step(actions), twin.step(actions))
+    assert _everything(sim) == _everything(twin)
+    sim.reset(seeds=[5], env_indices=[1])
+    twin.reset(seeds=[5], env_indices=[1])
+    assert _everything(sim) == _everything(twin)
+
+
+def test_numpy_integer_seeds_are_the_same_episodes_as_ints():
+    a, b = CoverageSim(CoverageConfig(), n_envs=2), CoverageSim(CoverageConfig(), n_envs=2)
+    a.reset(seeds=[3, 2**63 - 1])
+    b.reset(seeds=np.array([3, 2**63 - 1], dtype=np.uint64))
+    assert _everything(a) == _everything(b)
+
+
+# ------------------------------------------------------------------ actions must be real numbers
+@pytest.mark.parametrize("dtype, name", [(np.complex128, "complex128"), (np.bool_, "bool"), (np.str_, "<U")])
+def test_non_real_actions_are_refused_by_the_sim_and_the_vector_env(dtype, name):
+    sim = CoverageSim(CoverageConfig(), n_envs=2)
+    sim.reset(seeds=[0, 1])
+    before = _everything(sim)
+    actions = np.ones((2, 10, 2)).astype(dtype)
+    with pytest.raises(ValueError, match=f"actions must be real numbers .* got ndarray of {name}"):
+        sim.step(actions)
+    assert _everything(sim) == before
+    vec = CoverageVectorEnv(num_envs=2)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=f"real numbers .* of {name}"):
+        vec.step(actions.reshape(2, 20))
+    sim.step(np.ones((2, 10, 2), dtype=np.int64))  # integers are numbers
+
+
+def _torchrl_env(**kwargs):
+    pytest.importorskip("torchrl")
+    from coverage_env.torchrl_env import CoverageTorchRLEnv
+
+    return CoverageTorchRLEnv(CoverageConfig(max_cycles=6), **kwargs)
+
+
+@pytest.mark.parametrize("dtype", ["complex64", "bool"])
+def test_the_torchrl_env_refuses_non_real_actions(dtype):
+    import torch
+
+    env = _torchrl_env(num_envs=2)
+    td = env.reset()
+    before = _everything(env.sim)
+    td["robots", "action"] = torch.ones(2, 10, 2, dtype=getattr(torch, dtype))
+    with pytest.raises(ValueError, match=f"actions must be real numbers .* of {dtype}"):
+        env.step(td)
+    assert _everything(env.sim) == before
+
+
+@pytest.mark.parametrize("seeds, match", [([1.5, 2, 3], r"seed 1.5 \(position 0\)"), ([1, 2, -3], r"seed -3"),
+                                          ([1, 2], "got 2 seeds for 3 environments")])
+def test_the_torchrl_env_refuses_bad_seeds_before_changing_anything(seeds, match):
+    env, twin = _torchrl_env(num_envs=3), _torchrl_env(num_envs=3)
+    for each in (env, twin):
+        each.set_seed(10)
+        each.reset()
+        each.set_seed(20)  # the next reset's seeds, kept through a refused reset_with_seeds
+    before = _everything(env.sim)
+    with pytest.raises(ValueError, match=match):
+        env.reset_with_seeds(seeds)
+    assert _everything(env.sim) == before
+    assert env.reset()["positions"].equal(twin.reset()["positions"])
+    assert env.reset_with_seeds(np.array([4, 5, 6]))["positions"].equal(twin.reset_with_seeds([4, 5, 6])["positions"])
