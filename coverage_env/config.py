@@ -75,9 +75,9 @@ class CoverageConfig:
 
     obs_mode: str = "paper"
     """``"paper"``: Box(3) [p - c, m]; ``"dict"``: those features plus neighbour displacements;
-    ``"maps"`` (needs `memory` and `local_map_size`): those features plus LPAC's perception input,
-    four `obs_map_size`² channels (explored local map, the neighbours within `comm_radius` as
-    relative x and y, the boundary); see `coverage_env.env.CoverageEnv`."""
+    ``"maps"`` (needs `memory`, `local_map_size` and a finite `comm_radius`): those features plus
+    LPAC's perception input, four `obs_map_size`² channels (explored local map, the neighbours
+    within `comm_radius` as relative x and y, the boundary); see `coverage_env.env.CoverageEnv`."""
 
     max_neighbours: int = 6
     """Number of neighbour slots in ``obs_mode="dict"`` observations (nearest neighbours first)."""
@@ -225,6 +225,9 @@ class CoverageConfig:
         if self.obs_mode == "maps":
             if not self.memory or self.local_map_size is None:
                 fail("obs_mode", self.obs_mode, '"maps" needs memory=True and a local_map_size')
+            if not math.isfinite(self.comm_radius):
+                fail("comm_radius", self.comm_radius, 'must be finite with obs_mode="maps" (its neighbour channels '
+                     "place and scale the robots within comm_radius)")
             pixels = round(self.local_map_size / self.resolution)
             if pixels % self.obs_map_size:
                 fail("obs_map_size", self.obs_map_size, f"must divide local_map_size in pixels ({pixels})")

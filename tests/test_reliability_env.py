@@ -361,3 +361,13 @@ def test_the_torchrl_env_refuses_bad_seeds_before_changing_anything(seeds, match
     assert _everything(env.sim) == before
     assert env.reset()["positions"].equal(twin.reset()["positions"])
     assert env.reset_with_seeds(np.array([4, 5, 6]))["positions"].equal(twin.reset_with_seeds([4, 5, 6])["positions"])
+
+
+# ------------------------------------------------------------------ map observations need a range
+def test_map_observations_with_an_unlimited_communication_range_are_refused():
+    # channels 1-2 place and scale the neighbours by comm_radius: with inf they would be all zero
+    with pytest.raises(ValueError, match=r'CoverageConfig.comm_radius=inf: must be finite with obs_mode="maps"'):
+        _MEMORY.replace(obs_mode="maps", obs_map_size=8, comm_radius=math.inf)
+    maps = _MEMORY.replace(obs_mode="maps", obs_map_size=8)
+    assert maps.comm_radius == 40.0
+    _MEMORY.replace(comm_radius=math.inf)  # explored maps alone need no range
