@@ -14,6 +14,7 @@ norm, as in `CoverageEnv`). Reward: the team reward of
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium
@@ -111,54 +112,123 @@ class CoverageGymEnv(gymnasium.Env):
 class CoverageVectorEnv(VectorEnv):
     """B joint coverage environments stepped together in one `CoverageSim`.
 
-    Autoreset follows Gymnasium's default next-step mode: the step after an episode ends resets
-    that environment and returns its first observation with reward 0.
+    ``autoreset_mode`` (an `AutoresetMode` or its value, kept in ``metadata["autoreset_mode"]``
+    and as an attribute, as `gymnasium.vector.SyncVectorEnv` has them) says what happens when an
+    episode ends (Gymnasium's three modes, https://farama.org/Vector-Autoreset-Mode):
+
+    * ``NEXT_STEP`` (default): the step after it resets that environment and returns its first
+      observation with reward 0, not done (that step's action for it is ignored);
+    * ``SAME_STEP``: the step that ends it resets the environment at once and returns the new
+      episode's first observation; the last observation and info of the finished episode are in
+      ``infos["final_obs"]`` (an object array, None for the others) and ``infos["final_info"]``,
+      with the masks ``"_final_obs"`` / ``"_final_info"`` (what TorchRL's `GymWrapper` and the SB3
+      adapter `coverage_env.wrappers.CoverageSB3VecEnv` read);
+    * ``DISABLED``: no autoreset; ``reset(options={"reset_mask": mask})`` with `mask` a (B,) bool
+      array resets those environments only (the others keep their episodes), and stepping an
+      environment whose episode ended is an error (TorchRL's preferred mode).
+
+    ``reset(seed=s)`` starts environment b's episode of seed s + b (a list: one seed per
+    environment, those of the masked ones used); later episodes draw their seeds from a generator
+    seeded with the first. ``options["positions"]``: start positions of the reset environments,
+    (K, N, 2). Infos hold "coverage_reward" and "peaks_covered" (B,) with their ``"_"`` masks.
+    Nothing renders: a `render_mode` is refused (render `CoverageGymEnv` or `CoverageEnv`).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, config: CoverageConfig | None = None, **fields: Any) -> None:
-        fields.pop("render_mode", None)
+    def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 render_mode: str | None = None, config: CoverageConfig | None = None, **fields: Any) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode={render_mode!r}: CoverageVectorEnv does not render (render_modes []); "
+                             "render one env: gymnasium.make(..., render_mode=...) or coverage_env.parallel_env(...)")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode={autoreset_mode!r}: must be one of "
+                             f"{[mode.value for mode in AutoresetMode]} or an AutoresetMode") from None
         if config is None or fields:
             config = CoverageConfig.from_kwargs(**fields) if config is None else config.replace(**fields)
         self.sim = CoverageSim(config, n_envs=num_envs)
         self.config = self.sim.config
         self.num_envs = num_envs
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.single_observation_space, self.single_action_space = _joint_spaces(self.sim)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._seed_source = np.random.default_rng()
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        options = dict(options or {})
+        mask = self._reset_mask(options.pop("reset_mask", None))
+        positions = options.pop("positions", None)
+        if options:
+            warnings.warn(f"CoverageVectorEnv.reset ignores unknown option(s) {sorted(options)}; "
+                          "known: ['positions', 'reset_mask']")
         if seed is None:
             seeds = None
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + b for b in range(self.num_envs)]
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            seeds = self.sim.validate_seeds([int(seed) + b for b in range(self.num_envs)], self.num_envs)
         else:
-            seeds = list(seed)
-        if seeds is not None:
+            seeds = self.sim.validate_seeds(seed, self.num_envs)
+        indices = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        if positions is not None:
+            self.sim.validate_positions(positions, len(indices))  # before a seed is drawn
+        if seeds is not None and mask is None:
             self._seed_source = np.random.default_rng(seeds[0])
-        else:
-            seeds = self._fresh_seeds(self.num_envs)
-        positions = (options or {}).get("positions")
-        self.sim.reset(seeds=seeds, positions=positions)
-        self._needs_reset[:] = False
+        chosen = self._fresh_seeds(len(indices)) if seeds is None else [seeds[b] for b in indices]
+        self.sim.reset(seeds=chosen, positions=positions, env_indices=None if mask is None else indices)
+        self._needs_reset[indices] = False
         return self._observations(), self._info()
+
+    def _reset_mask(self, mask: Any) -> np.ndarray | None:
+        """`options["reset_mask"]` checked as Gymnasium's vector envs check it (None: every env)."""
+        if mask is None:
+            return None
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({self.num_envs},), got "
+                             f"{type(mask).__name__}" + (f" {mask.dtype} {mask.shape}" if isinstance(mask, np.ndarray) else ""))
+        if not mask.any():
+            raise ValueError("options['reset_mask'] resets no environment (every entry False)")
+        return mask
 
     def step(self, actions: Any):
         joint = _joint_actions(actions, self.sim)
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
+            raise RuntimeError(f"environment(s) {np.flatnonzero(self._needs_reset).tolist()} finished their episode: "
+                               "reset them (reset(options={'reset_mask': mask})) before stepping (autoreset_mode=DISABLED)")
         joint[self._needs_reset] = 0.0
         rewards = self.sim.step(joint)
         truncated = self.sim.truncated()
-        restarting = np.flatnonzero(self._needs_reset)
-        if len(restarting):
-            self.sim.reset(seeds=self._fresh_seeds(len(restarting)), env_indices=restarting)
-            rewards[restarting] = 0.0
-            truncated[restarting] = False
-        self._needs_reset = truncated.copy()
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            restarting = np.flatnonzero(self._needs_reset)
+            if len(restarting):
+                self.sim.reset(seeds=self._fresh_seeds(len(restarting)), env_indices=restarting)
+                rewards[restarting] = 0.0
+                truncated[restarting] = False
+            self._needs_reset = truncated.copy()
+            infos = {}
+        elif self.autoreset_mode == AutoresetMode.SAME_STEP:
+            infos = self._restart_finished(truncated)
+        else:
+            self._needs_reset = truncated.copy()
+            infos = {}
         terminated = np.zeros(self.num_envs, dtype=bool)
-        return self._observations(), rewards, terminated, truncated, self._info()
+        return self._observations(), rewards, terminated, truncated, {**infos, **self._info()}
+
+    def _restart_finished(self, finished: np.ndarray) -> dict:
+        """SAME_STEP: reset the `finished` environments now; their last observations and infos as
+        Gymnasium's vector envs report them."""
+        done = np.flatnonzero(finished)
+        if not len(done):
+            return {}
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        final_obs[done] = list(self._observations()[done])
+        final_info = {key: np.where(finished, value, 0) for key, value in self._info().items() if key[0] != "_"}
+        final_info.update({f"_{key}": finished.copy() for key in list(final_info)})
+        self.sim.reset(seeds=self._fresh_seeds(len(done)), env_indices=done)
+        return {"final_obs": final_obs, "_final_obs": finished.copy(), "final_info": final_info,
+                "_final_info": finished.copy()}
 
     def _fresh_seeds(self, count: int) -> list[int]:
         return [int(s) for s in self._seed_source.integers(2**63 - 1, size=count)]
@@ -167,4 +237,6 @@ class CoverageVectorEnv(VectorEnv):
         return self.sim.features().reshape(self.num_envs, -1)
 
     def _info(self) -> dict:
-        return {"coverage_reward": self.sim.reward.copy(), "peaks_covered": self.sim.peaks_covered()}
+        every = np.ones(self.num_envs, dtype=bool)
+        return {"coverage_reward": self.sim.reward.copy(), "_coverage_reward": every,
+                "peaks_covered": self.sim.peaks_covered(), "_peaks_covered": every.copy()}
