@@ -3,6 +3,7 @@ SuperSuit -> Stable-Baselines3, SB3 on the joint Gymnasium env, and TorchRL's Pe
 
 from __future__ import annotations
 
+import copy
 import warnings
 
 import gymnasium
@@ -208,3 +209,46 @@ def test_torchrl_gym_env_by_id():
     next_observation, reward, *_ = reference.step(rollout["action"][0].numpy())
     np.testing.assert_array_equal(rollout["next", "observation"][0].numpy(), next_observation)
     assert rollout["next", "reward"][0].item() == pytest.approx(reward, rel=1e-6)
+
+
+def test_torchrl_gym_wrapper_refuses_next_step_autoreset():
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymWrapper
+
+    with pytest.raises(RuntimeError, match="SAME_STEP or DISABLED"):  # TorchRL's own check
+        GymWrapper(gymnasium.make_vec(ENV_ID, num_envs=2))
+
+
+@pytest.mark.parametrize("mode", ["Disabled", "SameStep"])
+def test_torchrl_gym_wrapper_on_make_vec(mode):
+    """TorchRL's `GymWrapper` over ``gymnasium.make_vec``: its rollout is the episodes the vector
+    env gives when driven by hand, the last observation of each episode in ("next", "observation")
+    and the new episode's first in the following step's "observation"."""
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    b, n, T, steps = 3, 3, 4, 10
+    fields = dict(num_envs=b, n_robots=n, max_cycles=T, autoreset_mode=mode)
+    vec = gymnasium.make_vec(ENV_ID, **fields)
+    env = GymWrapper(vec)
+    check_env_specs(env)
+    env.set_seed(0)
+    start = env.reset()
+    reference = copy.deepcopy(vec)  # TorchRL may reset more than once: the reference starts here
+    rollout = env.rollout(steps, break_when_any_done=False, auto_reset=False, tensordict=start)
+    assert rollout.batch_size == (b, steps)
+    done = rollout["next", "done"].squeeze(-1)
+    assert done.all(0).nonzero().flatten().tolist() == [T - 1, 2 * T - 1] and done.sum() == 2 * b
+
+    obs = reference.sim.features().reshape(b, -1)
+    for t in range(steps):
+        np.testing.assert_array_equal(rollout["observation"][:, t].numpy(), obs, err_msg=f"t={t}")
+        obs, reward, _, truncated, info = reference.step(rollout["action"][:, t].numpy())
+        last = np.stack(info["final_obs"]) if truncated.any() and mode == "SameStep" else obs
+        np.testing.assert_array_equal(rollout["next", "observation"][:, t].numpy(), last)
+        np.testing.assert_allclose(rollout["next", "reward"][:, t, 0].numpy(), reward, rtol=1e-6)
+        if truncated.all():  # TorchRL resets every env with a plain reset (SAME_STEP's new episodes dropped)
+            obs, _ = reference.reset()
+        elif truncated.any() and mode == "Disabled":
+            obs, _ = reference.reset(options={"reset_mask": truncated})
