@@ -1,4 +1,7 @@
-"""PettingZoo wrappers for libraries with stricter expectations than the PettingZoo API.
+"""Wrappers for libraries with stricter expectations than the PettingZoo and Gymnasium APIs.
+
+`CoverageSB3VecEnv` (from `coverage_env.sb3`, needs the ``[sb3]`` extra) makes the native
+Gymnasium vector env a Stable-Baselines3 `VecEnv`.
 
 `FixedShapeInfos` turns each agent's info dict into fixed-shape numeric arrays, which TorchRL's
 `PettingZooWrapper` needs (it stacks every info value into one tensor per agent group)::
@@ -49,3 +52,12 @@ class FixedShapeInfos(BaseParallelWrapper):
                 "displacements": displacements,
             }
         return fixed
+
+
+def __getattr__(name: str):
+    # The SB3 adapter needs the [sb3] extra: imported only when asked for.
+    if name == "CoverageSB3VecEnv":
+        from coverage_env.sb3 import CoverageSB3VecEnv
+
+        return CoverageSB3VecEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

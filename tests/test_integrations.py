@@ -83,6 +83,76 @@ def test_sb3_ppo_on_joint_gymnasium_env():
     sb3.A2C("MlpPolicy", vec, n_steps=8, verbose=0, device="cpu", seed=0).learn(64)
 
 
+def _sb3_adapter(**fields):
+    pytest.importorskip("stable_baselines3")
+    from coverage_env.wrappers import CoverageSB3VecEnv
+
+    return CoverageSB3VecEnv(gymnasium.make_vec(ENV_ID, autoreset_mode="SameStep", **fields))
+
+
+def test_sb3_adapter_returns_what_dummy_vec_env_returns():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from coverage_env.centralized import CoverageGymEnv
+
+    b, n, T = 3, 3, 4
+    ours = _sb3_adapter(num_envs=b, n_robots=n, max_cycles=T)
+    theirs = DummyVecEnv([lambda: CoverageGymEnv(n_robots=n, max_cycles=T)] * b)
+    assert (ours.num_envs, ours.observation_space, ours.action_space) == (b, theirs.observation_space, theirs.action_space)
+    for venv in (ours, theirs):
+        venv.seed(5)
+    np.testing.assert_array_equal(ours.reset(), theirs.reset())
+    assert ours.reset_infos == theirs.reset_infos
+    rng = np.random.default_rng(0)
+    for t in range(T):
+        actions = rng.uniform(-1, 1, (b, 2 * n)).astype(np.float32)
+        ours.step_async(actions)
+        theirs.step_async(actions)
+        (obs, rewards, dones, infos), (t_obs, t_rewards, t_dones, t_infos) = ours.step_wait(), theirs.step_wait()
+        assert rewards.dtype == t_rewards.dtype == np.float32
+        np.testing.assert_array_equal(rewards, t_rewards)
+        np.testing.assert_array_equal(dones, t_dones)
+        assert dones.all() == (t == T - 1)
+        if t < T - 1:
+            np.testing.assert_array_equal(obs, t_obs)
+            assert infos == t_infos
+    # the episodes ended: same final infos and terminal observations; new episodes (of other seeds)
+    for mine, reference in zip(infos, t_infos):
+        np.testing.assert_array_equal(mine.pop("terminal_observation"), reference.pop("terminal_observation"))
+        assert mine == reference and mine["TimeLimit.truncated"] is True
+    np.testing.assert_array_equal(obs, ours.env.sim.features().reshape(b, -1))
+    assert [info["coverage_reward"] for info in ours.reset_infos] == ours.env.sim.reward.tolist()
+    np.testing.assert_array_equal(ours.env.sim.steps, 0)
+
+
+def test_sb3_adapter_refuses_other_autoreset_modes_and_envs():
+    pytest.importorskip("stable_baselines3")
+    from coverage_env.wrappers import CoverageSB3VecEnv
+
+    with pytest.raises(ValueError, match="needs autoreset_mode=SAME_STEP"):
+        CoverageSB3VecEnv(gymnasium.make_vec(ENV_ID, num_envs=2))
+    with pytest.raises(TypeError, match="wraps a CoverageVectorEnv, got CoverageGymEnv"):
+        CoverageSB3VecEnv(gymnasium.make(ENV_ID).unwrapped)
+    with pytest.raises(NotImplementedError, match="env_method"):
+        _sb3_adapter(num_envs=2).env_method("reset")
+
+
+def test_sb3_ppo_on_the_vector_env_adapter():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecCheckNan, VecMonitor, VecNormalize
+
+    T = 8
+    venv = VecNormalize(VecCheckNan(VecMonitor(_sb3_adapter(num_envs=8, n_robots=4, max_cycles=T)), raise_exception=True))
+    model = sb3.PPO("MlpPolicy", venv, n_steps=16, batch_size=64, n_epochs=2, verbose=0, device="cpu", seed=0)
+    model.learn(total_timesteps=512)
+    assert model.num_timesteps == 512
+    lengths = [episode["l"] for episode in model.ep_info_buffer]
+    assert len(lengths) == 512 // T and set(lengths) == {T}
+    mean, _ = evaluate_policy(model, venv, n_eval_episodes=8)
+    assert np.isfinite(mean)
+
+
 # ------------------------------------------------------------------------- TorchRL
 def _torchrl():
     pytest.importorskip("torchrl")
