@@ -322,3 +322,21 @@ def test_torchrl_gym_wrapper_on_make_vec(mode):
             obs, _ = reference.reset()
         elif truncated.any() and mode == "Disabled":
             obs, _ = reference.reset(options={"reset_mask": truncated})
+
+
+def test_gymnasium_record_video_writes_an_episode(tmp_path):
+    pytest.importorskip("pygame")
+    pytest.importorskip("moviepy")  # the [render] extra
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(gymnasium.make(ENV_ID, render_mode="rgb_array", n_robots=3, max_cycles=6), str(tmp_path / "videos"),
+                      episode_trigger=lambda episode: True, name_prefix="coverage")
+    env.reset(seed=0)
+    truncated = False
+    while not truncated:
+        *_, truncated, _ = env.step(env.action_space.sample())
+    env.close()
+    from moviepy import VideoFileClip
+
+    with VideoFileClip(str(tmp_path / "videos" / "coverage-episode-0.mp4")) as clip:
+        assert clip.reader.n_frames == 7 and clip.size == [1000, 222]  # the reset and 6 steps, 1000 x 222 frames
