@@ -186,8 +186,8 @@ class CoverageVectorEnv(VectorEnv):
         if mask is None:
             return None
         if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
-            raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({self.num_envs},), got "
-                             f"{type(mask).__name__}" + (f" {mask.dtype} {mask.shape}" if isinstance(mask, np.ndarray) else ""))
+            got = f"ndarray {mask.dtype} {mask.shape}" if isinstance(mask, np.ndarray) else type(mask).__name__
+            raise ValueError(f"options['reset_mask'] must be a numpy bool array of shape ({self.num_envs},), got {got}")
         if not mask.any():
             raise ValueError("options['reset_mask'] resets no environment (every entry False)")
         return mask
@@ -196,7 +196,8 @@ class CoverageVectorEnv(VectorEnv):
         joint = _joint_actions(actions, self.sim)
         if self.autoreset_mode == AutoresetMode.DISABLED and self._needs_reset.any():
             raise RuntimeError(f"environment(s) {np.flatnonzero(self._needs_reset).tolist()} finished their episode: "
-                               "reset them (reset(options={'reset_mask': mask})) before stepping (autoreset_mode=DISABLED)")
+                               "reset them (reset(options={'reset_mask': mask})) before stepping "
+                               "(autoreset_mode=DISABLED)")
         joint[self._needs_reset] = 0.0
         rewards = self.sim.step(joint)
         truncated = self.sim.truncated()

@@ -90,8 +90,9 @@ class CoverageEnv(ParallelEnv):
     `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `obs_mode`,
     `max_neighbours`, `edge_scale`, `comm_radius`, `sensor`, `sensor_size`, `memory`,
     `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown one
-    raises `TypeError` (as Python does), an invalid value `ValueError`. With a finite `comm_radius` the graph (infos, dict
-    observations, `graph()`) keeps only Voronoi neighbours closer than it.
+    raises `TypeError` (as Python does), an invalid value `ValueError`. With a finite
+    `comm_radius` the graph (infos, dict observations, `graph()`) keeps only Voronoi neighbours
+    closer than it.
     `render_mode` is "rgb_array" or "human".
 
     ## Privileged Information

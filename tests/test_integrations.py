@@ -98,7 +98,8 @@ def test_sb3_adapter_returns_what_dummy_vec_env_returns():
     b, n, T = 3, 3, 4
     ours = _sb3_adapter(num_envs=b, n_robots=n, max_cycles=T)
     theirs = DummyVecEnv([lambda: CoverageGymEnv(n_robots=n, max_cycles=T)] * b)
-    assert (ours.num_envs, ours.observation_space, ours.action_space) == (b, theirs.observation_space, theirs.action_space)
+    assert ours.num_envs == b
+    assert (ours.observation_space, ours.action_space) == (theirs.observation_space, theirs.action_space)
     for venv in (ours, theirs):
         venv.seed(5)
     np.testing.assert_array_equal(ours.reset(), theirs.reset())
@@ -340,3 +341,32 @@ def test_gymnasium_record_video_writes_an_episode(tmp_path):
 
     with VideoFileClip(str(tmp_path / "videos" / "coverage-episode-0.mp4")) as clip:
         assert clip.reader.n_frames == 7 and clip.size == [1000, 222]  # the reset and 6 steps, 1000 x 222 frames
+
+
+def test_torchrl_gym_wrapper_resets_finished_envs_through_reset_mask():
+    """Episodes out of step: TorchRL resets only the finished envs, with ``options["reset_mask"]``
+    (DISABLED mode), and the others go on."""
+    pytest.importorskip("torchrl")
+    import torch
+    from torchrl.envs import GymWrapper
+    from torchrl.envs.utils import step_mdp
+
+    b, n, T, steps = 3, 3, 4, 9
+    vec = gymnasium.make_vec(ENV_ID, num_envs=b, n_robots=n, max_cycles=T, autoreset_mode="Disabled")
+    env = GymWrapper(vec)
+    env.set_seed(1)
+    td = step_mdp(env.rand_step(env.reset()))
+    td["_reset"] = torch.tensor([[False], [True], [False]])
+    td = env.reset(td)
+    np.testing.assert_array_equal(vec.sim.steps, [1, 0, 1])
+    reference = copy.deepcopy(vec)
+    rollout = env.rollout(steps, break_when_any_done=False, auto_reset=False, tensordict=td)
+    done = rollout["next", "done"].squeeze(-1)
+    assert [row.nonzero().flatten().tolist() for row in done] == [[2, 6], [3, 7], [2, 6]]
+    obs = reference.sim.features().reshape(b, -1)
+    for t in range(steps):
+        np.testing.assert_array_equal(rollout["observation"][:, t].numpy(), obs, err_msg=f"t={t}")
+        obs, reward, _, truncated, _ = reference.step(rollout["action"][:, t].numpy())
+        np.testing.assert_array_equal(rollout["next", "observation"][:, t].numpy(), obs)
+        if truncated.any():
+            obs, _ = reference.reset(options={"reset_mask": truncated})

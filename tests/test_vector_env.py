@@ -112,7 +112,8 @@ def test_autoreset_mode_is_declared_as_gymnasium_declares_it(mode):
 
 
 def test_bad_autoreset_mode_and_render_mode_are_refused():
-    with pytest.raises(ValueError, match=r"autoreset_mode='Sometimes': must be one of \['NextStep', 'SameStep', 'Disabled'\]"):
+    modes = r"\['NextStep', 'SameStep', 'Disabled'\]"
+    with pytest.raises(ValueError, match=rf"autoreset_mode='Sometimes': must be one of {modes}"):
         CoverageVectorEnv(num_envs=2, autoreset_mode="Sometimes")
     with pytest.raises(ValueError, match=r"render_mode='rgb_array': CoverageVectorEnv does not render"):
         gymnasium.make_vec(ENV_ID, num_envs=2, render_mode="rgb_array")
