@@ -49,8 +49,10 @@ stack of configurations.
 Each environment owns a `numpy.random.Generator`; resetting environment b with seed s draws its
 density and start from ``default_rng(s)`` alone, so results do not depend on the batch size.
 
-Nothing invalid is ever scored: `step` refuses actions that are not finite (naming the environment
-and robot) and environments never reset, and a J that is not finite raises `FloatingPointError`.
+Nothing invalid is ever scored: `step` refuses actions that are not real numbers (bool, complex,
+str) or not finite (naming the environment and robot) and environments never reset, and a J that
+is not finite raises `FloatingPointError`. `reset` checks every argument (seeds, indices,
+positions) before it changes any state.
 """
 
 from __future__ import annotations
