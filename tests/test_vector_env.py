@@ -195,9 +195,12 @@ def test_disabled_autoreset_and_reset_mask():
     np.testing.assert_array_equal(vec.sim.steps, [1, 1, 1])
 
 
-def test_infos_follow_gymnasium_masks_so_its_info_wrappers_work():
+def test_infos_carry_gymnasium_masks_and_its_info_wrappers_work():
     from gymnasium.wrappers.vector import DictInfoToList, RecordEpisodeStatistics
 
+    _, info = CoverageVectorEnv(num_envs=2).reset(seed=0)
+    assert set(info) == {"coverage_reward", "_coverage_reward", "peaks_covered", "_peaks_covered"}
+    assert info["_coverage_reward"].dtype == bool and info["_peaks_covered"].all()
     vec = DictInfoToList(RecordEpisodeStatistics(CoverageVectorEnv(num_envs=2, n_robots=3, max_cycles=3)))
     _, infos = vec.reset(seed=0)
     assert isinstance(infos, list) and set(infos[0]) == {"coverage_reward", "peaks_covered"}
