@@ -136,8 +136,9 @@ class CoverageVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 render_mode: str | None = None, config: CoverageConfig | None = None, **fields: Any) -> None:
+    def __init__(self, num_envs: int = 1, config: CoverageConfig | None = None, *,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, render_mode: str | None = None,
+                 **fields: Any) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode={render_mode!r}: CoverageVectorEnv does not render (render_modes []); "
                              "render one env: gymnasium.make(..., render_mode=...) or coverage_env.parallel_env(...)")
