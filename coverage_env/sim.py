@@ -43,8 +43,9 @@ CoverageControl's window (`coverage_env.geometry.window_bounds`) at reset and af
 (the uniform density on the domain). It lies towards where the robot's sensed cell is largest,
 away from its neighbours and the walls, so -(p - g) points to its free space, as -(p - c) points
 to the density it senses. It is an optional GNN input beyond the paper (see
-`policies.gnn.GNNConfig.area_offsets`); `area_offsets(positions, domain, r)` computes it for any
-stack of configurations.
+`policies.gnn.GNNConfig.area_offsets`); `area_offsets(positions)` computes it for any stack of
+configurations of the sim's config (its domain and sensor), `area_offsets(positions, domain, r)`
+for a disk (or, with ``square=True``, a square) of any size.
 
 Each environment owns a `numpy.random.Generator`; resetting environment b with seed s draws its
 density and start from ``default_rng(s)`` alone, so results do not depend on the batch size.
@@ -446,11 +447,14 @@ class CoverageSim:
                                if getattr(self.moments, f) is not None) // self.n_envs if self.moments else 0
         return sizes
 
-    def area_offsets(self) -> np.ndarray:
-        """(B, N, 2) float32 p - g(r), g the area centroid of V_i ∩ A_i(r) (see the module doc)."""
+    def area_offsets(self, positions: np.ndarray | None = None) -> np.ndarray:
+        """(B, N, 2) float32 p - g(r), g the area centroid of V_i ∩ A_i(r) (see the module doc), at
+        the current positions; given `positions` (..., N, 2), at those (e.g. a dataset's stored
+        states: the one place that derives the sensed set A_i, disk or square, from the config)."""
         if self._area_tables is None:
             self._area_tables = area_tables(self.domain)
-        return area_offsets(self.positions, self.domain, self.sensor_reach, self._area_tables, self.square)
+        positions = self.positions if positions is None else positions
+        return area_offsets(positions, self.domain, self.sensor_reach, self._area_tables, self.square)
 
     def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of one robot's features: |p - c| within the domain's extent, m in [0, 1]."""

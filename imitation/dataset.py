@@ -65,9 +65,8 @@ from tqdm.auto import tqdm
 
 import coverage_env
 from coverage_env.config import CoverageConfig, is_int
-from coverage_env.domain import Domain
 from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
-from coverage_env.sim import MAP_CHANNELS, area_offsets
+from coverage_env.sim import MAP_CHANNELS, CoverageSim
 from policies.rollout import rollout as batched_rollout
 
 MANIFEST = "manifest.json"
@@ -463,10 +462,11 @@ def _read_shard(folder: Path, entry: dict, config: CoverageConfig, sample_every:
 
 
 def with_area_offsets(data: dict[str, np.ndarray], config: CoverageConfig) -> dict[str, np.ndarray]:
-    """`data` and ``"area_offsets"`` (E, T, N, 2) f32: p - g at every stored state (see
-    `coverage_env.sim.area_offsets`), for training GNNs with ``area_offsets=True``; `config` is the
-    env config the data was generated with."""
-    offsets = area_offsets(data["positions"], Domain.from_config(config), config.sensing_radius)
+    """`data` and ``"area_offsets"`` (E, T, N, 2) f32: p - g at every stored state, as the
+    deployed policy reads it (`coverage_env.sim.CoverageSim.area_offsets`, the config's sensor),
+    for training GNNs with ``area_offsets=True``; `config` is the env config the data was
+    generated with."""
+    offsets = CoverageSim(config).area_offsets(data["positions"])
     return {**data, "area_offsets": offsets}
 
 

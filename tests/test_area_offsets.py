@@ -11,6 +11,7 @@ from coverage_env.config import CoverageConfig
 from coverage_env.domain import Domain
 from coverage_env.env import CoverageEnv
 from coverage_env.sim import CoverageSim, area_offsets
+from imitation.dataset import with_area_offsets
 from tests.reference import pixel_moments
 
 
@@ -61,3 +62,18 @@ def test_sim_and_env_give_the_same_area_offsets():
     env = CoverageEnv(config=config)
     env.reset(seed=6)
     np.testing.assert_array_equal(env.area_offsets(), sim.area_offsets()[1])
+
+
+@pytest.mark.parametrize("sensor", [{}, {"sensor": "square", "sensor_size": 6.0}], ids=["disk", "square"])
+def test_training_data_and_the_deployed_policy_read_the_same_area_offsets(sensor):
+    config = CoverageConfig(**sensor)
+    sim = CoverageSim(config, n_envs=4)
+    sim.reset(seeds=[11, 12, 13, 14])
+    stored = sim.positions.astype(np.float32)[:, None]  # a dataset's (E, T, N, 2) float32 positions
+    trained_on = with_area_offsets({"positions": stored}, config)["area_offsets"][:, 0]
+    deployed = CoverageSim(config, n_envs=4)
+    deployed.reset(positions=stored[:, 0])
+    np.testing.assert_array_equal(trained_on, deployed.area_offsets())  # what GNNPolicy.act_batch reads
+    env = CoverageEnv(config=config)
+    env.reset(options={"positions": stored[2, 0]})
+    np.testing.assert_array_equal(trained_on[2], env.area_offsets())  # what GNNPolicy.act reads
