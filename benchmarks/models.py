@@ -218,7 +218,7 @@ class ModelCache:
         print(f"[models] {spec.tag}: behaviour cloning, {train.epochs} epochs on {len(data['seeds'])} episodes",
               flush=True)
         result = train_bc(data, spec.architecture(), train, log_csv=path.with_suffix(".log.csv"),
-                          progress=self.progress)
+                          progress=self.progress, env_config=spec.env)
         summary = {"folders": [str(folder)], "episodes": int(len(data["seeds"])),
                    "samples": int(data["features"].shape[0] * data["features"].shape[1]),
                    "seeds": [int(data["seeds"].min()), int(data["seeds"].max())]}

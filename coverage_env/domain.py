@@ -118,6 +118,23 @@ class Domain:
         """True when every pixel is inside: motion is then a plain clip to the bounds."""
         return bool(self.mask.all())
 
+    def has_symmetry(self, swap: bool, flip_x: bool, flip_y: bool, raster: np.ndarray | None = None) -> bool:
+        """Whether the map x, y -> (y, x) if `swap`, then x -> -x if `flip_x` and y -> -y if
+        `flip_y` takes the domain onto a translate of itself: whether its mask, cut to the inside
+        pixels' bounding box, is unchanged by that transpose and those reversals of the raster's
+        axes (the mask is the domain the robots see). Given `raster` (nx, ny), a density on the
+        domain, it must also be unchanged on the inside pixels (to a relative 1e-9)."""
+        rows, columns = np.flatnonzero(self.mask.any(axis=1)), np.flatnonzero(self.mask.any(axis=0))
+        box = np.s_[rows[0] : rows[-1] + 1, columns[0] : columns[-1] + 1]
+        mask = self.mask[box]
+        if not np.array_equal(mask, mirror_raster(mask, swap, flip_x, flip_y)):
+            return False
+        if raster is None:
+            return True
+        values = np.where(mask, np.asarray(raster, dtype=float)[box], 0.0)
+        return bool(np.allclose(values, mirror_raster(values, swap, flip_x, flip_y), rtol=0.0,
+                                atol=1e-9 * np.abs(values).max()))
+
     def pixel_centres(self) -> np.ndarray:
         """(nx, ny, 2) coordinates of the pixel centres."""
         nx, ny = self.shape
@@ -183,6 +200,18 @@ class Domain:
             np.asarray(data["mask"], dtype=bool),
             np.asarray(data["outline"], dtype=float),
         )
+
+
+def mirror_raster(raster: np.ndarray, swap: bool, flip_x: bool, flip_y: bool) -> np.ndarray:
+    """`raster` (nx, ny), indexed [x, y], mapped by x, y -> (y, x) if `swap`, then x -> -x if
+    `flip_x` and y -> -y if `flip_y` (about the raster's centre)."""
+    if swap:
+        raster = raster.T
+    if flip_x:
+        raster = raster[::-1, :]
+    if flip_y:
+        raster = raster[:, ::-1]
+    return raster
 
 
 def l_shaped_room(size: float = 20.0, notch: float = 10.0) -> np.ndarray:

@@ -195,11 +195,13 @@ def _train(args: argparse.Namespace, command: str) -> None:
     with writer_lock(args.out.parent):
         manifests = read_manifests(args.data)
         env_config = CoverageConfig.from_json(manifests[0]["config"])
+        _train_config(args).symmetries(env_config)  # an augmentation the world lacks, refused before loading
         data = load(args.data)
         architecture = dataclass_from_arguments(GNNConfig, args, defaults=ARCHITECTURES[args.architecture]())
         if architecture.area_offsets:
             data = with_area_offsets(data, env_config)
-        result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
+        result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard,
+                          env_config=env_config)
         save_checkpoint(args.out, result.model, checkpoint_metadata(
             env_config, _data_summary(args.data, manifests), result, _train_config(args), command))
     print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")

@@ -13,12 +13,14 @@ a `Symmetry`: an optional swap of x and y, then optional sign flips of x and of 
   are distances).
 
 A world is mapped onto a world of the same kind when the task is invariant under g: square
-worlds under all eight, rectangles under the four without a swap (`symmetries`). The sensing and
-the map windows snap to the nearest grid point, so a transformed state's maps equal the
-transformed maps exactly; its features and the expert's actions do so for the mirror images, and
-for a swap of x and y up to the cell moments' discretization (the kernel integrates raster rows,
-along x, exactly in y): within about 1 % (`tests/test_augment.py` checks both on transformed
-worlds).
+worlds under all eight, rectangles under the four without a swap (`symmetries`), any world under
+those its domain and fixed density, if any, have (`world_symmetries`, which asks
+`coverage_env.domain.Domain.has_symmetry`; training refuses an augmentation beyond them). The
+sensing and the map windows snap to the nearest grid point, so a transformed state's maps equal
+the transformed maps exactly; its features and the expert's actions do so for the mirror images,
+and for a swap of x and y up to the cell moments' discretization (the kernel integrates raster
+rows, along x, exactly in y): within about 1 % (`tests/test_augment.py` checks both on
+transformed worlds).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from dataclasses import dataclass
 
 import torch
 
+from coverage_env.config import CoverageConfig
+from coverage_env.domain import Domain
 from coverage_env.sim import MAP_VECTOR_CHANNELS
 
 
@@ -38,6 +42,11 @@ class Symmetry:
     swap: bool
     flip_x: bool
     flip_y: bool
+
+    def __str__(self) -> str:
+        """The map as a formula, e.g. ``(x, y) -> (-y, x)``."""
+        first, second = ("y", "x") if self.swap else ("x", "y")
+        return f"(x, y) -> ({'-' * self.flip_x}{first}, {'-' * self.flip_y}{second})"
 
     def vectors(self, values: torch.Tensor) -> torch.Tensor:
         """Apply to the last axis (…, 2) of `values`."""
@@ -72,3 +81,12 @@ def symmetries(square: bool = True) -> list[Symmetry]:
     a swap)."""
     return [Symmetry(swap, fx, fy) for swap, fx, fy in itertools.product((False, True), repeat=3)
             if square or not swap]
+
+
+def world_symmetries(config: CoverageConfig) -> list[Symmetry]:
+    """The symmetries of the square that map the task of `config` onto itself: those its domain
+    has, on its fixed density raster too where it has one (`Domain.has_symmetry`). The random
+    densities and starts are drawn uniformly over the domain and the sensors are disks or
+    axis-aligned squares, so they add no condition."""
+    domain = Domain.from_config(config)
+    return [s for s in symmetries() if domain.has_symmetry(s.swap, s.flip_x, s.flip_y, config.density)]

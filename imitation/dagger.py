@@ -62,6 +62,7 @@ def dagger(
         if not (is_int(value) and value >= 1):
             raise ValueError(f"dagger: {name}={value!r}: must be an integer >= 1")
     train_config = train_config or TrainConfig()
+    train_config.symmetries(env_config)  # refuses an augmentation the world lacks before any rollout
     if model.config.area_offsets and "area_offsets" not in base_data:
         base_data = with_area_offsets(base_data, env_config)
     aggregate = _Aggregate(base_data, rounds * episodes_per_round)
@@ -93,7 +94,7 @@ def dagger(
         round_board = None if tensorboard is None else Path(tensorboard) / tag
         try:
             result = train_bc(merged, config=train_config, model=model, log_csv=round_csv, tensorboard=round_board,
-                              progress=progress)
+                              progress=progress, env_config=env_config)
         except TrainingDiverged as error:
             raise TrainingDiverged(f"DAgger round {round_index}: {error}") from error
         model = result.model

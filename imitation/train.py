@@ -24,7 +24,8 @@ import torch
 from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig, is_real
-from imitation.augment import Symmetry, symmetries
+from coverage_env.domain import Domain
+from imitation.augment import Symmetry, symmetries, world_symmetries
 from policies.gnn import CoverageGNN, GNNConfig, shift_operator
 from policies.rollout import rollout
 
@@ -63,7 +64,8 @@ class TrainConfig:
     augment: str = "none"
     """Data augmentation: each training batch is mapped by a symmetry drawn at random (seeded)
     from "flips" (the 4 mirror images, valid in any rectangle) or "dihedral" (all 8 symmetries of
-    the square, for square worlds such as CoverageControl's); "none" uses the data as it is."""
+    the square, for square worlds such as CoverageControl's); "none" uses the data as it is. A world
+without those symmetries is refused (`symmetries`)."""
 
     def __post_init__(self) -> None:
         if self.schedule not in SCHEDULES:
@@ -77,6 +79,26 @@ class TrainConfig:
                                   ("val_fraction", 0 <= self.val_fraction < 1, "in [0, 1)")):
             if not valid:
                 raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r}: must be {rule}")
+
+    def symmetries(self, env_config: CoverageConfig | None) -> list[Symmetry]:
+        """The symmetries `augment` draws from, refused (`ValueError` naming one the world lacks)
+        unless the world of `env_config`, the config the data was generated with, has them all
+        (`imitation.augment.world_symmetries`)."""
+        group = AUGMENTATIONS[self.augment]
+        if not group:
+            return group
+        if env_config is None:
+            raise ValueError(f"TrainConfig.augment={self.augment!r} needs the env config the data was generated "
+                             "with (env_config=), to check that its world has these symmetries")
+        world = world_symmetries(env_config)
+        missing = [s for s in group if s not in world]
+        if missing:
+            shape = "x".join(str(n) for n in Domain.from_config(env_config).shape)
+            fitting = [name for name, other in AUGMENTATIONS.items() if all(s in world for s in other)]
+            raise ValueError(f"TrainConfig.augment={self.augment!r}: the data's world ({shape}-pixel domain"
+                             f"{' and its fixed density' if env_config.density is not None else ''}) does not map "
+                             f"onto itself under {missing[0]}; augmentations it allows: {fitting}")
+        return group
 
 
 @dataclass
@@ -166,13 +188,16 @@ def train_bc(
     log_csv: Path | None = None,
     tensorboard: Path | None = None,
     progress: bool = True,
+    env_config: CoverageConfig | None = None,
 ) -> TrainResult:
-    """Fit a GNN (a new one of `architecture`, or continue `model`) to the expert labels in `data`.
+    """Fit a GNN (a new one of `architecture`, or continue `model`) to the expert labels in `data`,
+    generated with `env_config` (needed with ``config.augment``, `TrainConfig.symmetries`).
 
     Raises `TrainingDiverged` as soon as a training loss, the weights after a step, or a
     validation loss is NaN or inf.
     """
     config = config or TrainConfig()
+    group = config.symmetries(env_config)
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
@@ -180,7 +205,6 @@ def train_bc(
     model = model if model is not None else CoverageGNN(architecture or GNNConfig())
     samples = tensors(data, model.config)
     train_index, val_index = _split(samples.episodes, config)
-    group = AUGMENTATIONS[config.augment]
     optimizer = _adam(model, config)
     steps_per_epoch = math.ceil(len(train_index) / config.batch_size)
     scheduler = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps_per_epoch)
