@@ -14,7 +14,9 @@ Every controller runs one episode on each world of a fixed, saved test set of
 folder with ``worlds.npz`` (per world: its seed, the mixture's means, sigmas and weights, and the
 start positions) and ``manifest.json`` (the config, the seeds, the sha256 of ``worlds.npz`` and of
 every world's float64 density raster). Anyone regenerates the same worlds from the seeds; the
-command refuses a test set whose file or regenerated rasters do not match their checksums.
+command regenerates every world of a test set it reads and refuses one whose file does not match
+its checksum, or whose worlds (rasters, mixtures, start positions) differ from the regenerated
+ones (`load_test_set`).
 
 Reported as CoverageControl / LPAC report it: the cost (CoverageControl's ``GetObjectiveValue``,
 i.e. -J times the raster sum with the raster's maximum scaled to 1) at every step t = 0 .. T,
@@ -28,14 +30,19 @@ per step; `VARIANTS`), the setting of the published ratios.
 
 Writes into ``--out``: ``results.json`` (every number: per controller, per world, per step),
 ``normalized_cost.csv`` (per step mean and s.e.), ``summary.csv``, ``results.md`` (the table,
-beside LPAC's published ratios) and ``normalized_cost.png``.
+beside LPAC's published ratios, also printed) and ``normalized_cost.png``. The command holds
+``--out``'s `coverage_env.files.writer_lock` from start to end (a second run into the same folder
+is refused, `FolderInUse`), writes every file atomically and ``results.json`` last, and writes a
+missing test set under the test set folder's own lock.
 
-``--merge`` adds controllers to the result already in ``--out``: the controllers of its
-``results.json`` are kept if its config, seeds and test-set sha256 are this run's (`ValueError`
-saying what differs otherwise); this run computes only the models of ``--models`` and those CVTs
-of ``--controllers`` the result lacks (a CVT's costs are fixed by those three; the clairvoyant,
-the normalizer, is always among them), and writes them all as one result. A model joins the
-committed 100-world result without rerunning the baselines::
+``--merge`` adds controllers to the result already in ``--out``: its ``results.json`` is checked
+first (`read_result`: the keys, the costs' shapes and finite values, the seeds, the config, and
+the summary recomputed from the costs; `ValueError` naming the field otherwise, before anything is
+run or written), and its controllers are kept if its config, seeds and test-set sha256 are this
+run's (`ValueError` saying what differs otherwise); this run computes only the models of
+``--models`` and those CVTs of ``--controllers`` the result lacks (a CVT's costs are fixed by
+those three; the clairvoyant, the normalizer, is always among them), and writes them all as one
+result. A model joins the committed 100-world result without rerunning the baselines::
 
     python -m benchmarks coveragecontrol --out results/coveragecontrol --merge --models paper-k2
 
@@ -54,7 +61,9 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
 import json
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -65,12 +74,13 @@ import numpy as np
 from benchmarks.coveragecontrol_transfer import (
     TRANSFER,
     case_config,
+    transfer_markdown,
     transfer_table,
     write_transfer,
 )
 from coverage_env.cli import existing_file, nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
-from coverage_env.files import sha256_file, write_json_atomic
+from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
 from coverage_env.seeds import LARGE_TEST
 from coverage_env.sim import CoverageSim
 from policies import CentralizedCVT, ClairvoyantCVT, DecentralizedCVT, Policy
@@ -168,11 +178,15 @@ def raster_sha256(density: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(density, dtype=np.float64).tobytes()).hexdigest()
 
 
-def write_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) -> dict[str, Any]:
-    """Generate the worlds of `seeds` and save them with their manifest (see the module doc)."""
-    folder.mkdir(parents=True, exist_ok=True)
+#: The arrays of ``worlds.npz``, one entry per world.
+WORLD_ARRAYS = ("seeds", "means", "sigmas", "weights", "positions")
+
+
+def generate_worlds(config: CoverageConfig, seeds: Sequence[int]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The arrays of ``worlds.npz`` (`WORLD_ARRAYS`) for the worlds of `seeds`, and each world's
+    `raster_sha256`."""
     sim = CoverageSim(config)
-    arrays: dict[str, list] = {"seeds": [], "means": [], "sigmas": [], "weights": [], "positions": []}
+    arrays: dict[str, list] = {name: [] for name in WORLD_ARRAYS}
     hashes = []
     for seed in seeds:
         sim.reset(seeds=[seed])
@@ -180,7 +194,16 @@ def write_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) -
                             ("weights", sim.weights[0]), ("positions", sim.positions[0])):
             arrays[name].append(np.array(value))
         hashes.append(raster_sha256(sim.density[0]))
-    np.savez(folder / "worlds.npz", **{name: np.stack(values) for name, values in arrays.items()})
+    return {name: np.stack(values) for name, values in arrays.items()}, hashes
+
+
+def write_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) -> dict[str, Any]:
+    """Generate the worlds of `seeds` and save them with their manifest (see the module doc), each
+    file atomically, the manifest last."""
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays, hashes = generate_worlds(config, seeds)
+    with atomic_write(folder / "worlds.npz") as handle:
+        np.savez(handle, **arrays)
     manifest = {"task": "coverage_env/CoverageControl-v0", "config": config.to_json(), "seeds": [int(s) for s in seeds],
                 "worlds_sha256": sha256_file(folder / "worlds.npz"), "raster_sha256": hashes,
                 "raster": "float64 density raster (nx, ny), C order, Σ φ h² = 1"}
@@ -189,8 +212,9 @@ def write_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) -
 
 
 def load_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) -> dict[str, np.ndarray]:
-    """The worlds of a saved test set, after checking its manifest against `config` and `seeds`
-    and the checksum of ``worlds.npz``; `ValueError` otherwise."""
+    """The worlds of a saved test set, after checking its manifest against `config` and `seeds`,
+    the checksum of ``worlds.npz``, and every world against the one its seed regenerates (its
+    raster's sha256, its mixture and its start positions, exactly); `ValueError` otherwise."""
     manifest = json.loads((folder / "manifest.json").read_text())
     if CoverageConfig.from_json(manifest["config"]) != config:
         raise ValueError(f"test set {folder} was made for another config")
@@ -201,17 +225,30 @@ def load_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) ->
         raise ValueError(f"{folder / 'worlds.npz'} does not match its sha256 in manifest.json")
     with np.load(folder / "worlds.npz") as data:
         worlds = {name: data[name] for name in data.files}
+    if sorted(worlds) != sorted(WORLD_ARRAYS):
+        raise ValueError(f"{folder / 'worlds.npz'} holds the arrays {sorted(worlds)}, not {sorted(WORLD_ARRAYS)}")
+    regenerated, hashes = generate_worlds(config, seeds)
+    for index, seed in enumerate(seeds):
+        differs = [name for name in WORLD_ARRAYS
+                   if not np.array_equal(worlds[name][index:index + 1], regenerated[name][index:index + 1])]
+        if manifest["raster_sha256"][index:index + 1] != hashes[index:index + 1]:
+            differs.append("raster_sha256 (manifest.json)")
+        if differs:
+            raise ValueError(f"test set {folder}: world {index} (seed {seed}) does not regenerate: its "
+                             f"{', '.join(differs)} differ from the regenerated world's")
     worlds["raster_sha256"] = np.array(manifest["raster_sha256"])
     return worlds
 
 
 def prepare_test_set(folder: Path, config: CoverageConfig, seeds: Sequence[int]) -> dict[str, np.ndarray]:
-    """The worlds of `seeds` for `config` from the test set in `folder`: written if missing,
-    verified otherwise (`load_test_set`). One test set serves every episode length: its manifest
+    """The worlds of `seeds` for `config` from the test set in `folder`: written if missing (under
+    the folder's writer lock), then read and verified (`load_test_set`). One test set serves every episode length: its manifest
     holds `config` with the task's 600 steps."""
     generation = config.replace(max_cycles=CoverageConfig.coveragecontrol().max_cycles)
     if not (folder / "manifest.json").exists():
-        write_test_set(folder, generation, seeds)
+        with writer_lock(folder):
+            if not (folder / "manifest.json").exists():
+                write_test_set(folder, generation, seeds)
     return load_test_set(folder, generation, seeds)
 
 
@@ -252,8 +289,9 @@ def mean_se(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """The main evaluation (unless ``--transfer-only``), then the ``--transfer`` cases and their
-    table; prints results.md, then transfer.md. Returns the main result, or with
-    ``--transfer-only`` the transfer table."""
+    table, holding the writer lock of ``--out``; prints results.md, then transfer.md, as written.
+    Every stored result it reads (``--merge``, the base row of ``--transfer-only``) is checked
+    before any evaluation. Returns the main result, or with ``--transfer-only`` the transfer table."""
     if args.transfer_only and not args.transfer:
         raise ValueError("--transfer-only needs --transfer CASE ...")
     check_labels(args.models)
@@ -261,52 +299,64 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.steps is not None:
         config = config.replace(max_cycles=args.steps)
     out = Path(args.out)
-    base = None
-    if not args.transfer_only:
-        seeds = list(range(args.first_seed, args.first_seed + args.worlds))
-        test_set = Path(args.test_set) if args.test_set is not None else out / "test_set"
-        base = evaluate(args, config, seeds, out, test_set)
-        print((out / "results.md").read_text())
-    if not args.transfer:
-        return base
-    table = run_transfer(args, config, out, base if base is not None else result_of(out / "results.json", config))
-    print((out / "transfer.md").read_text())
+    with writer_lock(out):
+        plan = evaluations(args, config, out)
+        previous = {case: mergeable_result(folder / "results.json", settings, seeds) if args.merge else None
+                    for case, (settings, seeds, folder, _) in plan.items()}
+        stored_base = result_of(out / "results.json", config) if args.transfer_only else None
+        results = {case: evaluate(args, settings, seeds, folder, test_set, previous[case], case)
+                   for case, (settings, seeds, folder, test_set) in plan.items()}
+        base = results.pop(None, None)
+        if base is not None:
+            print(results_markdown(base))
+        if not args.transfer:
+            return base
+        table = transfer_table(base if base is not None else stored_base, results)
+        write_transfer(table, out)
+        print(transfer_markdown(table))
     return table if base is None else base
 
 
-def run_transfer(args: argparse.Namespace, config: CoverageConfig, out: Path,
-                 base: dict[str, Any] | None) -> dict[str, Any]:
-    """Evaluate every ``--transfer`` case of `config` into ``out/transfer/<case>/`` and write the
-    table (`write_transfer`) into `out`, its base row `base` (None: no base row); returns it."""
+def evaluations(args: argparse.Namespace, config: CoverageConfig,
+                out: Path) -> dict[str | None, tuple[CoverageConfig, list[int], Path, Path]]:
+    """The evaluations `args` asks for, in order: {case (None for the main one): (its config, its
+    seeds, its result folder, its test set folder)}; each ``--transfer`` case of `config` goes
+    into ``out/transfer/<case>/``."""
+    plan = {}
+    if not args.transfer_only:
+        test_set = Path(args.test_set) if args.test_set is not None else out / "test_set"
+        plan[None] = (config, list(range(args.first_seed, args.first_seed + args.worlds)), out, test_set)
     seeds = list(range(args.first_seed, args.first_seed + args.transfer_worlds))
-    cases = {}
     for case in dict.fromkeys(args.transfer):
         folder = out / "transfer" / case
-        cases[case] = evaluate(args, case_config(config, case), seeds, folder, folder / "test_set", case)
-    table = transfer_table(base, cases)
-    write_transfer(table, out)
-    return table
+        plan[case] = (case_config(config, case), seeds, folder, folder / "test_set")
+    return plan
 
 
 def result_of(path: Path, config: CoverageConfig) -> dict[str, Any] | None:
-    """The result in `path` (a ``results.json``) if there is one and it is of `config`, else None."""
+    """The result in `path` (a ``results.json``, checked by `read_result`) if there is one and it
+    is of `config`, else None."""
     if not path.exists():
         return None
-    result = json.loads(path.read_text())
+    result = read_result(path)
     return result if CoverageConfig.from_json(result["config"]) == config else None
 
 
 def evaluate(args: argparse.Namespace, config: CoverageConfig, seeds: list[int], out: Path, test_set: Path,
-             case: str | None = None) -> dict[str, Any]:
-    """Run the controllers `args` asks for (``--controllers``, ``--models``; with ``--merge``,
-    beside those `out` already holds, see the module doc) with `config` on the worlds of `seeds`
-    from the test set in folder `test_set` (`prepare_test_set`), and write the result into `out`
-    (`write_outputs`); returns it. `case`: the transfer case, None for the main evaluation."""
+             previous: dict[str, Any] | None = None, case: str | None = None) -> dict[str, Any]:
+    """Run the controllers `args` asks for (``--controllers``, ``--models``; beside those of
+    `previous`, the earlier result in `out` that ``--merge`` keeps, see `mergeable_result`) with
+    `config` on the worlds of `seeds` from the test set in folder `test_set` (`prepare_test_set`),
+    and write the result into `out` (`write_outputs`); returns it. `case`: the transfer case, None
+    for the main evaluation."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     worlds = prepare_test_set(test_set, config, seeds)
     test_set_sha256 = json.loads((test_set / "manifest.json").read_text())["worlds_sha256"]
-    previous = mergeable_result(out / "results.json", config, seeds, test_set_sha256) if args.merge else None
+    if previous is not None and previous["test_set_sha256"] != test_set_sha256:
+        raise ValueError(f"--merge: {out / 'results.json'} is of another evaluation: test set sha256 "
+                         f"{previous['test_set_sha256'][:16]}… there, {test_set_sha256[:16]}… here; run without "
+                         "--merge or into another --out")
     kept = {} if previous is None else previous["costs"]
     asked = {name: name for name in ["ClairvoyantCVT", *args.controllers] if name not in kept}
     asked |= {controller_label(model): model for model in args.models}
@@ -339,13 +389,14 @@ def evaluate(args: argparse.Namespace, config: CoverageConfig, seeds: list[int],
     return results
 
 
-def mergeable_result(path: Path, config: CoverageConfig, seeds: list[int], test_set_sha256: str) -> dict[str, Any] | None:
-    """The earlier result in `path` (a ``results.json``) that ``--merge`` keeps controllers of, or
-    None if there is none; `ValueError` saying what differs unless it was made with `config`,
-    `seeds` and the test set of sha256 `test_set_sha256`."""
+def mergeable_result(path: Path, config: CoverageConfig, seeds: list[int]) -> dict[str, Any] | None:
+    """The earlier result in `path` (a ``results.json``, checked by `read_result`) that ``--merge``
+    keeps controllers of, or None if there is none; `ValueError` saying what differs unless it was
+    made with `config` and `seeds` (`evaluate` compares its test set's sha256 once it has the test
+    set)."""
     if not path.exists():
         return None
-    previous = json.loads(path.read_text())
+    previous = read_result(path)
     theirs, ours = CoverageConfig.from_json(previous["config"]).to_json(), config.to_json()
     fields = [f"{key} {theirs.get(key, 'default')} there, {ours.get(key, 'default')} here"
               for key in dict.fromkeys([*theirs, *ours]) if theirs.get(key) != ours.get(key)]
@@ -353,12 +404,92 @@ def mergeable_result(path: Path, config: CoverageConfig, seeds: list[int], test_
     if previous["seeds"] != seeds:
         problems.append(f"seeds {previous['seeds'][0]}.. ({len(previous['seeds'])} worlds) there, "
                         f"{seeds[0]}.. ({len(seeds)}) here")
-    if previous["test_set_sha256"] != test_set_sha256:
-        problems.append(f"test set sha256 {previous['test_set_sha256'][:16]}… there, {test_set_sha256[:16]}… here")
     if problems:
         raise ValueError(f"--merge: {path} is of another evaluation: {'; '.join(problems)}; run without --merge "
                          "or into another --out")
     return previous
+
+
+#: The keys of a result (``results.json``), as `evaluate` writes them.
+RESULT_KEYS = ("task", "params", "case", "changes", "config", "seeds", "worlds", "steps", "test_set",
+               "test_set_sha256", "summary", "models", "reused", "published", "seconds", "costs")
+
+
+def read_result(path: Path) -> dict[str, Any]:
+    """The result in `path` (a ``results.json``), checked: `RESULT_KEYS`; a valid config; distinct
+    integer seeds, as many as ``worlds``; ``steps`` the config's; per controller (the clairvoyant
+    among them) finite costs of shape (worlds, steps + 1); the provenance of every learned one;
+    a summary equal to the one its costs give (`summarize`). `ValueError` naming the field
+    otherwise."""
+    def refuse(problem: str) -> None:
+        raise ValueError(f"{path} is not a result this command writes: {problem}; rerun without --merge "
+                         "or into another --out")
+
+    try:
+        result = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        refuse(f"not JSON ({error})")
+    if not isinstance(result, dict):
+        refuse(f"a JSON {type(result).__name__}, not an object")
+    missing = [key for key in RESULT_KEYS if key not in result]
+    if missing:
+        refuse(f"it lacks the key(s) {', '.join(missing)}")
+    try:
+        config = CoverageConfig.from_json(result["config"])
+    except (ValueError, TypeError, KeyError, AttributeError) as error:
+        refuse(f"its config is not a CoverageConfig ({error})")
+    seeds = result["seeds"]
+    if (not isinstance(seeds, list) or not seeds or not all(type(seed) is int and seed >= 0 for seed in seeds)
+            or len(set(seeds)) != len(seeds)):
+        refuse("seeds must be a non-empty list of distinct integers >= 0")
+    if result["worlds"] != len(seeds) or result["steps"] != config.max_cycles:
+        refuse(f"worlds {result['worlds']!r} and steps {result['steps']!r} must be the {len(seeds)} seeds and the "
+               f"config's max_cycles {config.max_cycles}")
+    costs = result["costs"]
+    if not isinstance(costs, dict) or "ClairvoyantCVT" not in costs:
+        refuse("costs must map each controller to its costs, ClairvoyantCVT (the normalizer) among them")
+    shape = (len(seeds), config.max_cycles + 1)
+    arrays = {}
+    for name, values in costs.items():
+        try:
+            arrays[name] = np.array(values, dtype=np.float64)
+        except (ValueError, TypeError):
+            refuse(f"costs[{name!r}] is not an array of numbers")
+        if arrays[name].shape != shape:
+            refuse(f"costs[{name!r}] has shape {arrays[name].shape}, not {shape} (worlds, steps + 1)")
+        if not np.isfinite(arrays[name]).all():
+            refuse(f"costs[{name!r}] holds NaN or infinite values")
+    models, summary, published = result["models"], result["summary"], result["published"]
+    learned = [name for name in costs if name not in CONTROLLERS]
+    if not isinstance(models, dict) or sorted(models) != sorted(learned) or not all(
+            isinstance(model, dict) and isinstance(model.get("source"), str)
+            and isinstance(model.get("weights_sha256"), str) and _finite(model.get("action_gain"))
+            for model in models.values()):
+        refuse(f"models must give the source, weights_sha256 and action_gain of exactly the learned controllers "
+               f"{learned}")
+    if not isinstance(summary, dict) or list(summary) != list(costs) or not all(
+            isinstance(row, dict) and _finite(row.get("seconds")) for row in summary.values()):
+        refuse("summary must have a row, with its seconds, for each controller of costs, in their order")
+    if not isinstance(published, dict) or not all(_finite(value) for value in published.values()):
+        refuse("published must map controllers to numbers")
+    expected = summarize(arrays, {name: row["seconds"] for name, row in summary.items()}, published)
+    for name, row in expected.items():
+        differs = [key for key, value in row.items() if not _same(summary[name].get(key, "missing"), value)]
+        if differs:
+            refuse(f"summary[{name!r}] disagrees with its costs in {', '.join(differs)}")
+    return result
+
+
+def _finite(value: Any) -> bool:
+    """Whether `value` is a finite real number (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _same(stored: Any, computed: Any) -> bool:
+    """Whether a stored summary value is the computed one (None as None, numbers to 1e-9)."""
+    if computed is None or stored is None:
+        return stored is computed
+    return _finite(stored) and math.isclose(stored, computed, rel_tol=1e-9, abs_tol=1e-12)
 
 
 def summarize(costs: dict[str, np.ndarray], seconds: dict[str, float],
@@ -384,31 +515,39 @@ def summarize(costs: dict[str, np.ndarray], seconds: dict[str, float],
 
 
 def write_outputs(results: dict[str, Any], costs: dict[str, np.ndarray], out: Path) -> None:
-    """results.json, normalized_cost.csv, summary.csv, results.md and normalized_cost.png into `out`."""
-    write_json_atomic(out / "results.json", results, indent=None)
+    """normalized_cost.csv, summary.csv, results.md, normalized_cost.png and, last, results.json
+    into `out`, each made in memory first and written atomically."""
     clairvoyant = costs["ClairvoyantCVT"]
     steps = clairvoyant.shape[1]
-    with open(out / "normalized_cost.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        header = ["step"]
-        columns = []
-        for name, cost in costs.items():
-            for label, normalized in (("over_clairvoyant", cost / clairvoyant), ("over_initial", cost / cost[:, :1])):
-                mean, se = mean_se(normalized)
-                header += [f"{name}_{label}_mean", f"{name}_{label}_se"]
-                columns += [mean, se]
-        writer.writerow(header)
-        for t in range(steps):
-            writer.writerow([t] + [f"{column[t]:.6g}" for column in columns])
+    header = ["step"]
+    columns = []
+    for name, cost in costs.items():
+        for label, normalized in (("over_clairvoyant", cost / clairvoyant), ("over_initial", cost / cost[:, :1])):
+            mean, se = mean_se(normalized)
+            header += [f"{name}_{label}_mean", f"{name}_{label}_se"]
+            columns += [mean, se]
+    per_step = [header] + [[t] + [f"{column[t]:.6g}" for column in columns] for t in range(steps)]
     summary = results["summary"]
-    with open(out / "summary.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        keys = list(next(iter(summary.values())))
-        writer.writerow(["controller"] + keys)
-        for name, row in summary.items():
-            writer.writerow([name] + [row[k] for k in keys])
-    (out / "results.md").write_text("\n".join(_markdown(results)) + "\n")
-    _plot(costs, out / "normalized_cost.png")
+    keys = list(next(iter(summary.values())))
+    rows = [["controller"] + keys] + [[name] + [row[k] for k in keys] for name, row in summary.items()]
+    files = {"normalized_cost.csv": _csv(per_step), "summary.csv": _csv(rows),
+             "results.md": results_markdown(results).encode(), "normalized_cost.png": _plot(costs)}
+    for name, content in files.items():
+        with atomic_write(out / name) as handle:
+            handle.write(content)
+    write_json_atomic(out / "results.json", results, indent=None)
+
+
+def _csv(rows: list[list[Any]]) -> bytes:
+    """`rows` as CSV bytes."""
+    text = io.StringIO(newline="")
+    csv.writer(text).writerows(rows)
+    return text.getvalue().encode()
+
+
+def results_markdown(results: dict[str, Any]) -> str:
+    """results.md: the table of `results` and its notes."""
+    return "\n".join(_markdown(results)) + "\n"
 
 
 def _markdown(results: dict[str, Any]) -> list[str]:
@@ -456,7 +595,8 @@ def _markdown(results: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _plot(costs: dict[str, np.ndarray], path: Path) -> None:
+def _plot(costs: dict[str, np.ndarray]) -> bytes:
+    """normalized_cost.png."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -474,5 +614,7 @@ def _plot(costs: dict[str, np.ndarray], path: Path) -> None:
     axes[1].set(xlabel="step", ylabel="cost ÷ initial cost", title="normalized by the initial cost", yscale="log")
     axes[0].legend()
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
+    image = io.BytesIO()
+    figure.savefig(image, format="png", dpi=120)
     plt.close(figure)
+    return image.getvalue()

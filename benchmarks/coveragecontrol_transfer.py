@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from coverage_env.config import CoverageConfig
-from coverage_env.files import write_json_atomic
+from coverage_env.files import atomic_write, write_json_atomic
 
 #: Transfer cases: the config fields each changes (CoverageControl's world side is `width` and
 #: `length`; robots start uniform over the whole world, its ``pRobotInitDist``).
@@ -65,8 +65,14 @@ def _row(case: str, result: dict[str, Any]) -> dict[str, Any]:
 
 
 def write_transfer(table: dict[str, Any], out: Path) -> None:
-    """``transfer.json`` (the table) and ``transfer.md`` into `out`."""
+    """``transfer.md`` and ``transfer.json`` (the table) into `out`, each atomically."""
+    with atomic_write(out / "transfer.md") as handle:
+        handle.write(transfer_markdown(table).encode())
     write_json_atomic(out / "transfer.json", table)
+
+
+def transfer_markdown(table: dict[str, Any]) -> str:
+    """``transfer.md``: `table` as markdown."""
     rows = table["rows"]
     controllers = _union(name for row in rows for name in row["controllers"] if name != "ClairvoyantCVT")
     models = _union(name for row in rows for name in row["models"])
@@ -84,7 +90,7 @@ def write_transfer(table: dict[str, Any], out: Path) -> None:
         lines += ["", "Learned controllers' mean cost over the horizon ÷ DecentralizedCVT's, per world, mean ± s.e.:",
                   "", *_table(rows, models, "over_decentralized")]
     lines += ["", lpac]
-    (out / "transfer.md").write_text("\n".join(lines) + "\n")
+    return "\n".join(lines) + "\n"
 
 
 def _table(rows: list[dict[str, Any]], names: list[str], key: str) -> list[str]:

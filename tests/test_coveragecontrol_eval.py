@@ -7,7 +7,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
+import subprocess
+import sys
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -18,6 +21,7 @@ import torch
 from benchmarks import coveragecontrol
 from benchmarks.__main__ import main
 from coverage_env.config import CoverageConfig
+from coverage_env.files import LOCK
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, save_checkpoint
 
 TINY = ["--worlds", "2", "--steps", "3", "--batch", "2", "--no-progress"]
@@ -163,3 +167,135 @@ def test_refused_settings_are_one_line_errors(tmp_path, capsys):
                                       str(checkpoint(tmp_path / "b" / "gnn.pt", 0))])
     with pytest.raises(ValueError, match="DecentralizedCVT"):
         coveragecontrol.check_labels([str(checkpoint(tmp_path / "DecentralizedCVT.pt", 0))])
+
+
+# ------------------------------------------------------------------ locks, stored results, test sets
+def _files(folder) -> dict[str, bytes]:
+    """Every file under `folder` (by relative path) and its bytes, but the writer locks (they hold the pid)."""
+    return {str(path.relative_to(folder)): path.read_bytes() for path in sorted(folder.rglob("*"))
+            if path.is_file() and path.name != LOCK}
+
+
+def _one_line_error(argv, capsys) -> str:
+    """Run ``python -m benchmarks coveragecontrol ARGV``, which must exit 1 with a single line ``error: ...``."""
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as failure:
+        main(["coveragecontrol", *TINY, *argv])
+    assert failure.value.code == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 1 and err.startswith("error: "), err
+    return err.strip()
+
+
+def test_a_run_into_a_folder_another_writer_holds_is_refused_and_writes_nothing(evaluated, counted, tmp_path, capsys):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    before = _files(out)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from coverage_env.files import writer_lock\n"
+         f"with writer_lock({str(out)!r}):\n    print('locked', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        line = _one_line_error(["--out", str(out), "--merge", "--models", str(checkpoint(tmp_path / "b.pt", 1))], capsys)
+    finally:
+        holder.communicate("")
+    assert f"{out} is in use: another writer (pid {holder.pid})" in line
+    assert counted == [] and _files(out) == before
+
+
+def test_two_concurrent_merges_into_one_folder_keep_both_or_refuse_one(evaluated, tmp_path):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    models = {label: checkpoint(tmp_path / f"{label}.pt", seed) for seed, label in enumerate(["gnn-a", "gnn-b"], 2)}
+    runs = {label: subprocess.Popen([sys.executable, "-m", "benchmarks", "coveragecontrol", *TINY, "--out", str(out),
+                                     "--merge", "--models", str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True)
+            for label, path in models.items()}
+    outputs = {label: process.communicate(timeout=600) for label, process in runs.items()}
+    kept = read(out)["costs"]
+    finished = [label for label, process in runs.items() if process.returncode == 0]
+    assert finished, outputs
+    for label, (stdout, stderr) in outputs.items():
+        if label in finished:
+            assert label in kept and f"| {label} |" in stdout  # its table, as it wrote it
+        else:
+            assert runs[label].returncode == 1 and stderr.strip().splitlines()[-1].startswith("error: ")
+            assert f"{out} is in use" in stderr and label not in kept
+    assert [*CVTS, "tiny-gnn"] == list(kept)[:4]
+    if len(finished) == 1:
+        assert (out / "results.md").read_text() == outputs[finished[0]][0][:-1]  # print() added a newline
+
+
+def test_the_printed_table_is_the_one_written(evaluated, tmp_path, capsys):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    capsys.readouterr()
+    coveragecontrol.run(parse("--out", str(out), "--merge"))
+    assert capsys.readouterr().out == (out / "results.md").read_text() + "\n"
+
+
+def _nan(result):
+    result["costs"]["CentralizedCVT"][0][1] = float("nan")
+
+
+def _seconds_only(result):
+    result["summary"]["DecentralizedCVT"]["horizon_ratio_mean"] *= 2
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda r: r["costs"]["CentralizedCVT"].pop(), r"costs\['CentralizedCVT'\] has shape \(1, 4\), not \(2, 4\)"),
+    (lambda r: r["costs"]["tiny-gnn"][1].append(1.0), r"costs\['tiny-gnn'\] is not an array of numbers"),
+    (lambda r: r.pop("summary"), r"it lacks the key\(s\) summary"),
+    (_nan, r"costs\['CentralizedCVT'\] holds NaN or infinite values"),
+    (lambda r: r["costs"].pop("ClairvoyantCVT"), r"ClairvoyantCVT \(the normalizer\) among them"),
+    (lambda r: r["seeds"].__setitem__(1, 5_000_000), r"seeds must be a non-empty list of distinct integers"),
+    (lambda r: r["config"].__setitem__("n_robots", -3), r"its config is not a CoverageConfig \(CoverageConfig.n_robots"),
+    (lambda r: r.__setitem__("steps", 7), r"worlds 2 and steps 7 must be the 2 seeds and the config's max_cycles 3"),
+    (_seconds_only, r"summary\['DecentralizedCVT'\] disagrees with its costs in horizon_ratio_mean"),
+    (lambda r: r["models"].pop("tiny-gnn"), r"models must give the source, weights_sha256 and action_gain"),
+    (lambda r: r["summary"].pop("tiny-gnn"), r"summary must have a row, with its seconds, for each controller"),
+], ids=["short-costs", "ragged-costs", "no-summary", "nan-cost", "no-clairvoyant", "repeated-seed", "bad-config",
+        "steps", "summary-contradicts-costs", "no-provenance", "summary-row-missing"])
+def test_merge_refuses_a_damaged_result_in_one_line_and_writes_nothing(damage, message, evaluated, counted, tmp_path,
+                                                                       capsys):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    result = read(out)
+    damage(result)
+    (out / "results.json").write_text(json.dumps(result))
+    before = _files(out)
+    line = _one_line_error(["--out", str(out), "--merge", "--models", str(checkpoint(tmp_path / "b.pt", 1))], capsys)
+    assert re.search(message, line) and line.startswith(f"error: {out / 'results.json'} is not a result"), line
+    assert counted == [] and _files(out) == before
+
+
+def test_merge_refuses_a_results_file_that_is_not_json(evaluated, counted, tmp_path, capsys):
+    first, _ = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    (out / "results.json").write_text('{"costs": [')
+    line = _one_line_error(["--out", str(out), "--merge"], capsys)
+    assert "is not a result this command writes: not JSON" in line and counted == []
+
+
+@pytest.mark.parametrize("array", ["positions", "means", "sigmas"])
+def test_a_test_set_whose_worlds_were_edited_is_refused_even_with_its_sha256_recomputed(array, evaluated, counted,
+                                                                                     tmp_path, capsys):
+    first, _ = evaluated
+    test_set = tmp_path / "test_set"
+    shutil.copytree(first / "test_set", test_set)
+    with np.load(test_set / "worlds.npz") as data:
+        worlds = {name: data[name].copy() for name in data.files}
+    worlds[array][1] += 0.5
+    np.savez(test_set / "worlds.npz", **worlds)
+    manifest = json.loads((test_set / "manifest.json").read_text())
+    manifest["worlds_sha256"] = coveragecontrol.sha256_file(test_set / "worlds.npz")
+    (test_set / "manifest.json").write_text(json.dumps(manifest))
+    line = _one_line_error(["--out", str(tmp_path / "out"), "--test-set", str(test_set)], capsys)
+    assert f"world 1 (seed 5000001) does not regenerate: its {array} differ" in line, line
+    assert counted == [] and not (tmp_path / "out" / "results.json").exists()
