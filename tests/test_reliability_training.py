@@ -8,6 +8,8 @@ import json
 import math
 import re
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -227,3 +229,43 @@ def test_non_finite_weights_are_refused_on_save_and_on_load(tmp_path):
     _rewrite(path, state=state, metadata_json=json.dumps(metadata))
     with pytest.raises(ValueError, match=rf"non-finite weights: {re.escape(name)} \(3 values\)"):
         load_checkpoint(path)
+
+
+_CRAFTED = {  # architecture field: (value, the one-line refusal)
+    "width": (100_000, r"filters\.0\.weight: shape \(2, 3, 64\) in the file, \(2, 3, 100000\) for the stored"),
+    "mlp_hidden": (12_000, r"decoder\.0\.weight: shape \(32, 64\) in the file, \(12000, 64\) for the stored"),
+    "k_hops": (10**12, r"filters\.0\.weight: shape \(2, 3, 64\) in the file, \(1000000000001, 3, 64\)"),
+    "layers": (10**9, r"the stored architecture's layers=1000000000 needs more tensors than the 8 of its state_dict"),
+}
+
+
+def _crafted(tmp_path, field: str, value: int):
+    """A checkpoint of GNNConfig(k_hops=1) whose metadata claims `field` = `value` (the checksum
+    covers the weights only, so it still matches)."""
+    path = save_checkpoint(tmp_path / f"{field}.pt", CoverageGNN(GNNConfig(k_hops=1)))
+    metadata = json.loads(torch.load(path, weights_only=True)["metadata_json"])
+    _rewrite(path, metadata_json=_with(metadata, architecture={**metadata["architecture"], field: value}))
+    return path
+
+
+@pytest.mark.parametrize("field", list(_CRAFTED))
+def test_a_crafted_architecture_is_refused_by_its_shapes_before_any_model_is_built(tmp_path, field):
+    value, message = _CRAFTED[field]
+    path = _crafted(tmp_path, field, value)
+    with pytest.raises(ValueError, match=re.escape(str(path)) + ".*" + message):
+        load_checkpoint(path)
+
+
+def test_refusing_crafted_architectures_takes_no_memory_and_no_time(tmp_path):
+    paths = [_crafted(tmp_path, field, value) for field, (value, _) in _CRAFTED.items()]
+    script = ("import json, resource, sys, time\n"
+              "from policies.gnn import load_checkpoint\n"
+              "before, start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, time.perf_counter()\n"
+              "for path in sys.argv[1:]:\n"
+              "    try:\n        load_checkpoint(path)\n    except ValueError:\n        pass\n"
+              "print(json.dumps([time.perf_counter() - start,\n"
+              "                  (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024]))\n")
+    done = subprocess.run([sys.executable, "-c", script, *map(str, paths)], capture_output=True, text=True, check=True,
+                          timeout=120)
+    seconds, megabytes = json.loads(done.stdout)
+    assert seconds < 5.0 and megabytes < 50, (seconds, megabytes)  # the models claimed would take 10 GB to 10 TB

@@ -167,7 +167,8 @@ def load_checkpoint(
     is not such a checkpoint (unreadable, or its metadata is not a JSON object with the keys and
     types `save_checkpoint` writes), when its weights do not match the stored checksum or hold NaN
     or inf, when its state_dict does not match the stored `GNNConfig` (missing/unexpected keys or
-    wrong shapes), or when `expected_config` (a `CoverageConfig` or a mapping of its fields; only
+    wrong shapes: checked before any model is built, so a stored architecture larger than the
+    file's weights allocates nothing, `_parameter_shapes`), or when `expected_config` (a `CoverageConfig` or a mapping of its fields; only
     the fields given are compared) disagrees with the stored ``"env_config"``.
     """
     path = Path(path)
@@ -193,17 +194,17 @@ def load_checkpoint(
         config = GNNConfig.from_dict(metadata["architecture"])
     except (TypeError, ValueError) as error:
         raise ValueError(f"{path}: invalid 'architecture' in the metadata: {error}") from error
-    model = CoverageGNN(config)
-    reference = model.state_dict()
-    problems = [f"missing {k} {tuple(v.shape)}" for k, v in reference.items() if k not in state]
+    reference = _parameter_shapes(path, config, len(state))
+    problems = [f"missing {k} {shape}" for k, shape in reference.items() if k not in state]
     problems += [f"unexpected {k} {tuple(v.shape)}" for k, v in state.items() if k not in reference]
     problems += [
-        f"{k}: shape {tuple(state[k].shape)} in the file, {tuple(v.shape)} for the stored architecture"
-        for k, v in reference.items()
-        if k in state and tuple(state[k].shape) != tuple(v.shape)
+        f"{k}: shape {tuple(state[k].shape)} in the file, {shape} for the stored architecture"
+        for k, shape in reference.items()
+        if k in state and tuple(state[k].shape) != shape
     ]
     if problems:
         raise ValueError(f"{path}: state_dict does not match the stored architecture {config}: " + "; ".join(problems))
+    model = CoverageGNN(config)  # its weights are as large as the file's, whose shapes it has
     model.load_state_dict(state)
     model.eval()
     if expected_config is not None:
@@ -216,6 +217,22 @@ def load_checkpoint(
         if problems:
             raise ValueError(f"{path}: env config mismatch: " + "; ".join(problems))
     return model, metadata
+
+
+def _parameter_shapes(path: Path, config: GNNConfig, tensors: int) -> dict[str, tuple[int, ...]]:
+    """The state_dict shapes of a `CoverageGNN` of `config`, from one built on torch's meta device
+    (shapes without memory), so a stored architecture larger than its weights costs nothing. The
+    modules built one by one (`GNNConfig.layers` graph filters, `GNNConfig.cnn_layers`
+    convolutions) each hold tensors of their own, so each count is first bounded by the `tensors`
+    the file holds."""
+    counts = {"layers": config.layers, **({"cnn_layers": config.cnn_layers} if config.takes_maps else {})}
+    for name, count in counts.items():
+        if count > tensors:
+            raise ValueError(f"{path}: the stored architecture's {name}={count} needs more tensors than the "
+                             f"{tensors} of its state_dict")
+    with torch.device("meta"):
+        model = CoverageGNN(config)
+    return {name: tuple(tensor.shape) for name, tensor in model.state_dict().items()}
 
 
 def available_checkpoints(directory: str | Path | None = None) -> list[str]:
