@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from benchmarks import coveragecontrol_speed
+from benchmarks.coveragecontrol import speed as coveragecontrol_speed
 from benchmarks.timing import median_seconds
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, row_tables
@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", nargs="*", default=None, help="names of the figures to run (default all)")
     parser.add_argument("--coveragecontrol-python", default=None, metavar="PYTHON",
                         help="the Python of an environment with coverage-control==1.3.1: adds the figures "
-                             f"{', '.join(REFERENCE_FIGURES)} (benchmarks/coveragecontrol_speed.py)")
+                             f"{', '.join(REFERENCE_FIGURES)} (benchmarks/coveragecontrol/speed.py)")
 
 
 def env_steps_per_second(repeats: int) -> tuple[float, str]:

@@ -1,5 +1,6 @@
 """`median_seconds`, the timing every performance figure uses. Standard library only, so that
-`benchmarks/coveragecontrol_timing.py` can import it in CoverageControl's own environment."""
+`benchmarks/coveragecontrol/timing_inside_coveragecontrol.py` can import it in CoverageControl's
+own environment."""
 
 from __future__ import annotations
 

@@ -548,6 +548,7 @@ def test_coveragecontrol_benchmark_writes_a_checksummed_test_set_and_its_tables(
     import json
 
     from benchmarks import coveragecontrol
+    from coverage_env.files import sha256_file
 
     parser = argparse.ArgumentParser()
     coveragecontrol.add_arguments(parser)
@@ -575,7 +576,7 @@ def test_coveragecontrol_benchmark_writes_a_checksummed_test_set_and_its_tables(
         coveragecontrol.run(args)
     # a world whose regenerated raster is not the manifest's is refused too
     manifest = json.loads(manifest_path.read_text())
-    manifest["worlds_sha256"] = coveragecontrol.sha256_file(tmp_path / "out" / "test_set" / "worlds.npz")
+    manifest["worlds_sha256"] = sha256_file(tmp_path / "out" / "test_set" / "worlds.npz")
     manifest["raster_sha256"][0] = "0" * 64
     manifest_path.write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="does not regenerate"):

@@ -1,6 +1,7 @@
 """`python -m benchmarks coveragecontrol` beyond the CVT baselines: learned controllers (``--models``),
-merging into an existing result (``--merge``) and the transfer cases (``--transfer``), on the
-registered task's worlds with 2 worlds x 3 steps."""
+merging into an existing result (``--merge``), the transfer cases (``--transfer``), the writer lock
+and the checks of stored results and test sets, on the registered task's worlds with 2 worlds x 3
+steps."""
 
 from __future__ import annotations
 
@@ -19,9 +20,10 @@ import pytest
 import torch
 
 from benchmarks import coveragecontrol
+from benchmarks.coveragecontrol import evaluation
 from benchmarks.__main__ import main
 from coverage_env.config import CoverageConfig
-from coverage_env.files import LOCK
+from coverage_env.files import LOCK, sha256_file
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, save_checkpoint
 
 TINY = ["--worlds", "2", "--steps", "3", "--batch", "2", "--no-progress"]
@@ -57,13 +59,13 @@ def evaluated(tmp_path_factory):
 def counted(monkeypatch):
     """The labels `run_controller` is called with, in order."""
     calls = []
-    real = coveragecontrol.run_controller
+    real = evaluation.run_controller
 
     def counting(name, *args, **kwargs):
         calls.append(name)
         return real(name, *args, **kwargs)
 
-    monkeypatch.setattr(coveragecontrol, "run_controller", counting)
+    monkeypatch.setattr(evaluation, "run_controller", counting)
     return calls
 
 
@@ -84,9 +86,9 @@ def test_a_model_runs_beside_the_baselines_under_its_checkpoints_label(evaluated
     assert "tiny-gnn_over_clairvoyant_mean" in (out / "normalized_cost.csv").read_text()
     assert "\ntiny-gnn," in (out / "summary.csv").read_text()
     # one constructor for every controller
-    assert type(coveragecontrol.make_controller("DecentralizedCVT")).__name__ == "DecentralizedCVT"
-    assert isinstance(coveragecontrol.make_controller("paper-k2"), GNNPolicy)
-    assert coveragecontrol.controller_label(str(model)) == "tiny-gnn"
+    assert type(evaluation.make_controller("DecentralizedCVT")).__name__ == "DecentralizedCVT"
+    assert isinstance(evaluation.make_controller("paper-k2"), GNNPolicy)
+    assert evaluation.controller_label(str(model)) == "tiny-gnn"
 
 
 def test_merge_keeps_the_baselines_and_computes_only_the_models(evaluated, counted, tmp_path):
@@ -163,10 +165,10 @@ def test_refused_settings_are_one_line_errors(tmp_path, capsys):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     with pytest.raises(ValueError, match=r"share one: gnn \(.*a/gnn\.pt, .*b/gnn\.pt\)"):
-        coveragecontrol.check_labels([str(checkpoint(tmp_path / "a" / "gnn.pt", 0)),
+        evaluation.check_labels([str(checkpoint(tmp_path / "a" / "gnn.pt", 0)),
                                       str(checkpoint(tmp_path / "b" / "gnn.pt", 0))])
     with pytest.raises(ValueError, match="DecentralizedCVT"):
-        coveragecontrol.check_labels([str(checkpoint(tmp_path / "DecentralizedCVT.pt", 0))])
+        evaluation.check_labels([str(checkpoint(tmp_path / "DecentralizedCVT.pt", 0))])
 
 
 # ------------------------------------------------------------------ locks, stored results, test sets
@@ -294,7 +296,7 @@ def test_a_test_set_whose_worlds_were_edited_is_refused_even_with_its_sha256_rec
     worlds[array][1] += 0.5
     np.savez(test_set / "worlds.npz", **worlds)
     manifest = json.loads((test_set / "manifest.json").read_text())
-    manifest["worlds_sha256"] = coveragecontrol.sha256_file(test_set / "worlds.npz")
+    manifest["worlds_sha256"] = sha256_file(test_set / "worlds.npz")
     (test_set / "manifest.json").write_text(json.dumps(manifest))
     line = _one_line_error(["--out", str(tmp_path / "out"), "--test-set", str(test_set)], capsys)
     assert f"world 1 (seed 5000001) does not regenerate: its {array} differ" in line, line

@@ -2,9 +2,10 @@
 
 CoverageControl (``coverage-control==1.3.1``, GPL) stays outside our dependencies: it runs in a
 separate Python environment, whose interpreter `measure` is given, through the stand-alone script
-`benchmarks/coveragecontrol_timing.py`. That environment needs ``pip install torch==2.13.0
-torch_geometric coverage-control==1.3.1``; the empty ``torchvision`` package it imports (and these
-calls never use) is made here, in a temporary folder put on its PYTHONPATH.
+`benchmarks/coveragecontrol/timing_inside_coveragecontrol.py`. That environment needs ``pip
+install torch==2.13.0 torch_geometric coverage-control==1.3.1``; the empty ``torchvision``
+package it imports (and these calls never use) is made here, in a temporary folder put on its
+PYTHONPATH.
 
 The world is environment 0 of `CoverageSim` on coverage_env/CoverageControl-v0 after
 ``reset(seeds=[seed])``: its density raster (CoverageControl's ``WorldIDF`` takes it as is: its
@@ -39,7 +40,10 @@ from coverage_env.env import CoverageEnv
 from coverage_env.sim import CoverageSim
 from policies import ExpertPolicy
 
-TIMING_SCRIPT = Path(__file__).with_name("coveragecontrol_timing.py")
+#: The script CoverageControl's environment runs; it imports `benchmarks.timing` as ``timing``, from
+#: the folder put on its PYTHONPATH.
+TIMING_SCRIPT = Path(__file__).with_name("timing_inside_coveragecontrol.py")
+TIMING_FOLDER = Path(__file__).resolve().parents[1]
 STEPS = 8
 
 
@@ -96,7 +100,7 @@ def _coveragecontrol_timings(python: str, density: np.ndarray, positions: np.nda
         stub = Path(folder) / "stub" / "torchvision"
         stub.mkdir(parents=True)
         (stub / "__init__.py").touch()
-        path = os.pathsep.join(filter(None, [str(stub.parent), os.environ.get("PYTHONPATH")]))
+        path = os.pathsep.join(filter(None, [str(stub.parent), str(TIMING_FOLDER), os.environ.get("PYTHONPATH")]))
         done = subprocess.run([python, str(TIMING_SCRIPT), str(world), str(repeats)], capture_output=True,
                               text=True, env={**os.environ, "PYTHONPATH": path}, check=False)
     if done.returncode != 0:

@@ -43,7 +43,7 @@ def case_config(config: CoverageConfig, case: str) -> CoverageConfig:
 
 
 def transfer_table(base: dict[str, Any] | None, cases: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The table of `cases` ({case: its result, as `benchmarks.coveragecontrol.evaluate` returns
+    """The table of `cases` ({case: its result, as `benchmarks.coveragecontrol.evaluation.evaluate` returns
     it}), after a `BASE` row for `base` (the untransferred result, or None for no such row)."""
     results = ({BASE: base} if base is not None else {}) | cases
     return {"task": "coverage_env/CoverageControl-v0", "lpac_larger_world_horizon_ratio": LPAC_LARGER_WORLD,

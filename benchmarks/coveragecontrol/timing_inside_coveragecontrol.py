@@ -1,10 +1,10 @@
-"""Times CoverageControl itself on a world given by `benchmarks.coveragecontrol_speed`.
+"""Times CoverageControl itself on a world given by `benchmarks.coveragecontrol.speed`.
 
 Run by that module with the Python of a separate environment that has ``coverage-control==1.3.1``
 (GPL, never a dependency of ours), so this file imports nothing of our package: only numpy,
-coverage_control and `timing` beside it (standard library only; as a script, its folder is on
-``sys.path``). Usage: ``python coveragecontrol_timing.py WORLD.npz REPEATS``; prints one JSON
-object. The world file holds ``density`` (nx, ny) float32 with i along x, as CoverageControl's
+coverage_control and ``timing`` (`benchmarks.timing`, standard library only, whose folder that
+module puts on the PYTHONPATH). Usage: ``python timing_inside_coveragecontrol.py WORLD.npz
+REPEATS``; prints one JSON object. The world file holds ``density`` (nx, ny) float32 with i along x, as CoverageControl's
 ``WorldIDF`` takes it, ``positions`` (N, 2) and ``actions`` (T, N, 2) velocities (its time step
 is 1, so a velocity is the displacement of one step).
 
