@@ -145,3 +145,13 @@ def _synthetic() -> dict[str, np.ndarray]:
     return {"features": rng.normal(size=(2, 3, 5, 3)).astype(np.float32), "adjacency": np.ones((2, 3, 5, 5), bool),
             "positions": rng.uniform(0, 8, (2, 3, 5, 2)).astype(np.float32),
             "actions": rng.normal(size=(2, 3, 5, 2)).astype(np.float32), "seeds": np.arange(2)}
+
+
+def test_dagger_refuses_an_augmentation_the_world_lacks_before_any_rollout(tmp_path):
+    from imitation.dagger import dagger
+    from policies.gnn import CoverageGNN
+
+    with pytest.raises(ValueError, match=r"TrainConfig.augment='dihedral': the data's world \(80x400-pixel domain\)"):
+        dagger(CoverageGNN(GNNConfig()), _synthetic(), SMALL, 1, 1, 0, tmp_path / "rollouts",
+               TrainConfig(epochs=1, augment="dihedral"))
+    assert not (tmp_path / "rollouts").exists()
