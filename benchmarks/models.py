@@ -31,8 +31,9 @@ from typing import Any
 import policies.gnn as gnn
 from coverage_env.config import CoverageConfig
 from coverage_env.files import sha256_file, sha256_json, write_json_atomic
-from imitation.dataset import generate, load
-from imitation.train import TrainConfig, checkpoint_metadata, train_bc
+from imitation.dataset import generate, load, read_manifests
+from imitation.provenance import checkpoint_metadata, data_record
+from imitation.train import TrainConfig, train_bc
 from policies.expert import N_RUNS
 from policies.gnn import GNNConfig, GNNPolicy, save_checkpoint
 
@@ -219,11 +220,9 @@ class ModelCache:
               flush=True)
         result = train_bc(data, spec.architecture(), train, log_csv=path.with_suffix(".log.csv"),
                           progress=self.progress)
-        summary = {"folders": [str(folder)], "episodes": int(len(data["seeds"])),
-                   "samples": int(data["features"].shape[0] * data["features"].shape[1]),
-                   "seeds": [int(data["seeds"].min()), int(data["seeds"].max())]}
         command = "python -m benchmarks " + shlex.join(sys.argv[1:]) if sys.argv else "benchmarks.models"
-        metadata = checkpoint_metadata(spec.env, summary, result, train, command,
+        metadata = checkpoint_metadata(spec.env, data_record([folder], read_manifests([folder])), result, train,
+                                       command, {"action_gain": 1.0, "edge_radius": None},
                                        {"cache_key": spec.key, "cache_key_fields": spec.key_fields()})
         save_checkpoint(path, result.model, metadata)
         policy = GNNPolicy(result.model)

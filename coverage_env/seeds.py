@@ -17,10 +17,17 @@ range          seeds                   used by
 `TEST` lies inside `TRAINING`'s span: the shipped datasets use 0 .. 3,999 and 100,000 .. 263,999,
 and the experiment runner refuses to train on seeds that overlap its evaluation seeds
 (`check_disjoint`).
+
+Every command that draws seeds (``python -m imitation generate/train/dagger/rl/gain``) passes the
+ranges it will use to `check_seed_use` before any work: the ranges it learns from and those it
+chooses on must be disjoint from each other, the ranges it learns from must stay out of
+`NOT_LEARNED_FROM`, the ranges it chooses on out of `REPORTED` and out of the ranges the model it
+starts from learned from.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 
@@ -58,3 +65,31 @@ def check_disjoint(**ranges: range) -> None:
             if seeds.start < others.stop and others.start < seeds.stop:
                 raise ValueError(f"{name} seeds {seeds.start}..{seeds.stop - 1} overlap the {other} seeds "
                                  f"{others.start}..{others.stop - 1}: choose other first seeds")
+
+
+#: The roles whose episodes are only ever reported: no command learns from them or chooses on them.
+REPORTED = (TEST, HELD_OUT, LARGE_TEST)
+#: The roles no command learns from: the reported ones and those that choose between models.
+NOT_LEARNED_FROM = (VALIDATION, SELECTION, *REPORTED)
+
+
+def check_seed_use(learning: Mapping[str, range], choosing: Mapping[str, range] | None = None,
+                   learned: Mapping[str, range] | None = None) -> None:
+    """The seed discipline of a command, checked before it does any work; `ValueError` naming the
+    two overlapping ranges (`check_disjoint`).
+
+    `learning`: the named ranges whose episodes the command learns from (expert data, rollouts,
+    PPO's episodes); `choosing`: those it selects a model or a setting on (validation); `learned`:
+    those the model it starts from was trained on (its checkpoint's record). The ranges of
+    `learning` and `choosing` are pairwise disjoint; those of `learning` avoid `NOT_LEARNED_FROM`,
+    those of `choosing` avoid `REPORTED` and `learned`.
+    """
+    choosing, learned = dict(choosing or {}), dict(learned or {})
+    clash = sorted((set(learning) | set(learned)) & set(choosing))
+    if clash:
+        raise ValueError(f"seed ranges named {clash} are both learned from and chosen on")
+    check_disjoint(**learning, **choosing)
+    for name, seeds in learning.items():
+        check_disjoint(**{name: seeds}, **{f"reserved {role.name}": role.seeds() for role in NOT_LEARNED_FROM})
+    for name, seeds in choosing.items():
+        check_disjoint(**{name: seeds}, **{f"reserved {role.name}": role.seeds() for role in REPORTED}, **learned)

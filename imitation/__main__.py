@@ -23,6 +23,11 @@ config (`--task paper`) or to CoverageControl's (`--task coveragecontrol`,
 `CoverageConfig.coveragecontrol()`); `generate` stores them in the dataset's manifest, and
 `train`/`dagger` read them back, with the expert and the sampling of the data.
 
+Before any work or write, every command checks what it is asked to do against the records it
+reads (`imitation.provenance`: the datasets' env config and expert, the checkpoint's env config,
+architecture and settings, the state file of `rl --resume`) and the seeds it will draw
+(`coverage_env.seeds.check_seed_use`), and refuses a mismatch with one line naming it.
+
 Every run that writes holds the writer lock (`imitation.dataset.writer_lock`) of its output folder
 (`generate`: the dataset folder; `train`, `dagger`, `gain --write`: the checkpoint's folder, and
 `dagger` also the rollouts' folder): a second run writing there is refused while the first is alive.
@@ -32,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import shlex
 import sys
 from contextlib import ExitStack, nullcontext
@@ -54,12 +60,22 @@ from coverage_env.cli import (
 from coverage_env.config import CoverageConfig
 from coverage_env.coveragecontrol import coveragecontrol_fields
 from coverage_env.files import FolderInUse, writer_lock
-from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
+from coverage_env.seeds import DAGGER, TRAINING, VALIDATION, check_seed_use
 from imitation.dagger import dagger
 from imitation.dataset import EXPERTS, generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
-from imitation.rl import RLConfig, rl_metadata, train_ppo
-from imitation.train import TrainConfig, TrainingDiverged, checkpoint_metadata, train_bc
+from imitation.provenance import (
+    check_architecture_options,
+    check_env_config,
+    checkpoint_env_config,
+    checkpoint_metadata,
+    data_record,
+    data_seeds,
+    learned_seeds,
+    policy_settings,
+)
+from imitation.rl import RLConfig, read_state, rl_metadata, run_record, train_ppo
+from imitation.train import TrainConfig, TrainingDiverged, train_bc
 from policies.expert import N_RUNS
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
 from policies.gnn.config import COVERAGECONTROL as GNN_COVERAGECONTROL
@@ -82,12 +98,6 @@ def _env_config(args: argparse.Namespace) -> CoverageConfig:
     return dataclass_from_arguments(CoverageConfig, args, defaults=TASKS[args.task]())
 
 
-def _manifest_expert(manifests: list[dict]) -> tuple[dict, int]:
-    """The expert settings and the sampling (`sample_every`) of the first dataset: DAgger
-    relabels with that expert and keeps states as often."""
-    return manifests[0].get("expert", {}), manifests[0].get("sample_every", 1)
-
-
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
     add_dataclass_arguments(parser, TrainConfig, title="training (TrainConfig fields)")
     group = parser.add_argument_group("training logs")
@@ -97,16 +107,6 @@ def _train_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
     return dataclass_from_arguments(TrainConfig, args)
-
-
-def _data_summary(folders: list[Path], manifests: list[dict]) -> dict:
-    """The datasets' folders, episodes, samples (graphs: the states kept) and seed ranges."""
-    ranges = [[m["first_seed"], m["first_seed"] + m["episodes"] - 1] for m in manifests]
-    episodes = sum(m["episodes"] for m in manifests)
-    config = CoverageConfig.from_json(manifests[0]["config"])
-    states = len(range(0, config.max_cycles, manifests[0].get("sample_every", 1)))
-    return {"folders": [str(f) for f in folders], "episodes": episodes, "samples": episodes * states,
-            "seed_ranges": ranges}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -137,6 +137,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="the architecture the fields below change: the paper's (default) or the one for "
                             "CoverageControl's task (GNNConfig.coveragecontrol(): map perception)")
     add_dataclass_arguments(train, GNNConfig, title="architecture (GNNConfig fields; default: the --architecture one)")
+    train.add_argument("--relative-edges", action="store_true",
+                       help="record edge weights relative to the data's communication range (edge_radius = its "
+                            "comm_radius): deployed on an env of range R, the model's C becomes C * comm_radius / R")
     _train_arguments(train)
 
     dag = commands.add_parser("dagger", help="DAgger rounds starting from a checkpoint")
@@ -183,6 +186,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _generate(args: argparse.Namespace, command: str) -> None:
+    check_seed_use({"dataset": range(args.first_seed, args.first_seed + args.episodes)})
     expert = {"n_runs": args.expert_runs} if args.expert == "ExpertPolicy" else {"policy": args.expert}
     manifest = generate(args.out, _env_config(args), args.episodes, args.shard_size, args.first_seed,
                         expert=expert, workers=args.workers, ray_address=args.ray or None,
@@ -190,42 +194,64 @@ def _generate(args: argparse.Namespace, command: str) -> None:
     print(f"{manifest['episodes']} episodes in {args.out}")
 
 
+def _edge_radius(args: argparse.Namespace, env_config: CoverageConfig) -> float | None:
+    """The edge radius `train` records: the data's comm_radius with --relative-edges, else none."""
+    if not args.relative_edges:
+        return None
+    if not math.isfinite(env_config.comm_radius):
+        raise ValueError("--relative-edges needs a finite communication range; the data's comm_radius is inf")
+    return float(env_config.comm_radius)
+
+
 def _train(args: argparse.Namespace, command: str) -> None:
     """Behaviour cloning, holding the writer lock of the checkpoint's folder from start to end."""
+    manifests = read_manifests(args.data)
+    env_config = CoverageConfig.from_json(manifests[0]["config"])
+    check_seed_use(data_seeds(args.data, manifests))
+    architecture = dataclass_from_arguments(GNNConfig, args, defaults=ARCHITECTURES[args.architecture]())
+    config = _train_config(args)
+    policy = {"action_gain": 1.0, "edge_radius": _edge_radius(args, env_config)}
     with writer_lock(args.out.parent):
-        manifests = read_manifests(args.data)
-        env_config = CoverageConfig.from_json(manifests[0]["config"])
         data = load(args.data)
-        architecture = dataclass_from_arguments(GNNConfig, args, defaults=ARCHITECTURES[args.architecture]())
         if architecture.area_offsets:
             data = with_area_offsets(data, env_config)
-        result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
+        result = train_bc(data, architecture, config, log_csv=args.log, tensorboard=args.tensorboard)
         save_checkpoint(args.out, result.model, checkpoint_metadata(
-            env_config, _data_summary(args.data, manifests), result, _train_config(args), command))
+            env_config, data_record(args.data, manifests), result, config, command, policy))
     print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
 
 
 def _dagger(args: argparse.Namespace, command: str) -> None:
     """DAgger, holding the writer locks of the checkpoint's folder and of the rollouts' folder."""
     rollouts = args.rollouts or args.out.with_suffix(".rollouts")
+    manifests = read_manifests(args.data)
+    env_config = CoverageConfig.from_json(manifests[0]["config"])
+    model, metadata = load_checkpoint(args.init)
+    check_env_config(checkpoint_env_config(metadata), env_config, args.init, f"the data {' '.join(map(str, args.data))}")
+    settings = policy_settings(metadata, args.init)
+    seeds = range(args.first_seed, args.first_seed + args.rounds * args.episodes_per_round)
+    validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
+    check_seed_use({**data_seeds(args.data, manifests), "dagger rollout": seeds}, {"validation": validation},
+                   learned_seeds(metadata, args.init))
+    record = data_record(args.data, manifests)
+    states = len(range(0, env_config.max_cycles, record["sample_every"]))
+    record.update(rollouts=str(rollouts), episodes=record["episodes"] + len(seeds),
+                  samples=record["samples"] + len(seeds) * states,
+                  seed_ranges=[*record["seed_ranges"], [seeds.start, seeds.stop - 1]])
+    config = _train_config(args)
     with ExitStack() as locks:
         for folder in {path.resolve(): path for path in (args.out.parent, rollouts)}.values():
             locks.enter_context(writer_lock(folder))
-        manifests = read_manifests(args.data)
-        env_config = CoverageConfig.from_json(manifests[0]["config"])
-        model, metadata = load_checkpoint(args.init)
-        validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
-        expert, sample_every = _manifest_expert(manifests)
         # load() inline: DAgger copies the data into its aggregate, and no second copy stays here.
         result, rounds = dagger(model, load(args.data), env_config, args.rounds, args.episodes_per_round,
-                                args.first_seed,
-                                rollouts, _train_config(args), expert=expert, beta=args.beta,
-                                validation_seeds=validation, log_csv=args.log, tensorboard=args.tensorboard,
-                                action_gain=args.action_gain, sample_every=sample_every)
+                                args.first_seed, rollouts, config, expert=manifests[0].get("expert", {}),
+                                beta=args.beta, validation_seeds=validation, log_csv=args.log,
+                                tensorboard=args.tensorboard, action_gain=args.action_gain,
+                                sample_every=manifests[0].get("sample_every", 1), edge_radius=settings["edge_radius"])
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init),
-                 "initial_training": metadata.get("training"), "action_gain": args.action_gain}
+                 "initial_weights_sha256": metadata["weights_sha256"], "initial_training": metadata.get("training")}
         save_checkpoint(args.out, result.model, checkpoint_metadata(
-            env_config, _data_summary(args.data, manifests), result, _train_config(args), command, extra))
+            env_config, record, result, config, command, {**settings, "action_gain": args.action_gain}, extra))
     print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
 
 
@@ -235,17 +261,14 @@ def _choose_gain(args: argparse.Namespace, command: str) -> None:
         _sweep_gains(args, command)
 
 
-def _checkpoint_env_config(metadata: dict) -> CoverageConfig:
-    """The env config a checkpoint's metadata records (the paper config where it records none)."""
-    return CoverageConfig.from_json(metadata["env_config"]) if "env_config" in metadata else CoverageConfig()
-
-
 def _sweep_gains(args: argparse.Namespace, command: str) -> None:
     """Sweep the candidate gains of `args.checkpoint`, print the table, and with --write store the best."""
     model, metadata = load_checkpoint(args.checkpoint)
-    env_config = _checkpoint_env_config(metadata)
+    env_config = checkpoint_env_config(metadata)
+    settings = policy_settings(metadata, args.checkpoint)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    best, table = select_action_gain(model, env_config, seeds, args.gains)
+    check_seed_use({}, {"gain selection": range(seeds[0], seeds[-1] + 1)}, learned_seeds(metadata, args.checkpoint))
+    best, table = select_action_gain(model, env_config, seeds, args.gains, edge_radius=settings["edge_radius"])
     print(f"{'gain':>8}{'mean J':>10}{'s.e.':>8}{'median J':>10}")
     for row in table:
         print(f"{row['gain']:>8g}{row['mean']:>10.2f}{row['sem']:>8.2f}{row['median']:>10.2f}")
@@ -320,25 +343,11 @@ def _rl_from_scratch(args: argparse.Namespace) -> tuple[GNNConfig, CoverageConfi
 
 
 def _run_rl(args: argparse.Namespace, command: str) -> None:
-    """PPO, holding the writer lock of the checkpoint's folder; the state file is <out>.state.pt."""
-    from policies.gnn import CoverageGNN
-
+    """PPO, holding the writer lock of the checkpoint's folder; the state file is <out>.state.pt.
+    Everything the run is asked to do is checked first (`_rl_setup`)."""
     config = _rl_config(args)
+    model, metadata, env_config, gain, edge_radius = _rl_setup(args, config)
     with writer_lock(args.out.parent):
-        metadata = None
-        if args.init is not None:
-            if args.max_cycles is not None:
-                raise ValueError("--max-cycles is for a run from scratch; a fine-tuned model keeps its env config")
-            model, metadata = load_checkpoint(args.init)
-            env_config = _checkpoint_env_config(metadata)
-            gain = metadata.get("action_gain", 1.0) if args.gain is None else args.gain
-        else:
-            import torch
-
-            architecture, env_config = _rl_from_scratch(args)
-            torch.manual_seed(config.seed)
-            model = CoverageGNN(architecture)
-            gain = 1.0 if args.gain is None else args.gain
         levels = None
         if args.expert_level:
             from imitation.train import final_reward
@@ -348,12 +357,47 @@ def _run_rl(args: argparse.Namespace, command: str) -> None:
             levels = {"Expert": final_reward(ExpertPolicy(), env_config, range(first, first + count))}
         result = train_ppo(model, env_config, config, initial_gain=gain, log_csv=args.log, tensorboard=args.tensorboard,
                            state_path=args.out.with_suffix(".state.pt"), resume=args.resume, curve_png=args.curve,
-                           levels=levels)
+                           levels=levels, edge_radius=edge_radius)
         save_checkpoint(args.out, result.model,
                         rl_metadata(env_config, result, config, command, str(args.init) if args.init else None,
-                                    metadata, gain))
+                                    metadata, gain, edge_radius))
     print(f"best validation mean final J {result.best_validation:.2f} at iteration {result.best_iteration} "
           f"({result.env_steps} env steps, {result.seconds:.0f} s); wrote {args.out}")
+
+
+def _rl_setup(args: argparse.Namespace, config: RLConfig) -> tuple:
+    """(initial model, its checkpoint's metadata or None, env config, initial gain, edge radius) of
+    `python -m imitation rl`, once its options, its seeds (the training episodes of the whole budget
+    and the validation set) and, with --resume, its state file are checked (`ValueError`)."""
+    from policies.gnn import CoverageGNN
+
+    metadata, learned = None, {}
+    if args.init is not None:
+        if args.max_cycles is not None:
+            raise ValueError("--max-cycles is for a run from scratch; a fine-tuned model keeps its env config")
+        model, metadata = load_checkpoint(args.init)
+        check_architecture_options({"k_hops": args.k_hops, "area_offsets": args.area_offsets}, model.config, args.init)
+        env_config = checkpoint_env_config(metadata)
+        settings = policy_settings(metadata, args.init)
+        gain = settings["action_gain"] if args.gain is None else args.gain
+        edge_radius = settings["edge_radius"]
+        learned = learned_seeds(metadata, args.init)
+    else:
+        import torch
+
+        architecture, env_config = _rl_from_scratch(args)
+        torch.manual_seed(config.seed)
+        model = CoverageGNN(architecture)
+        gain = 1.0 if args.gain is None else args.gain
+        edge_radius = None
+    first, count = config.validation_seeds
+    check_seed_use({"rl training": range(config.first_seed, config.first_seed + config.num_envs * config.iterations)},
+                   {"validation": range(first, first + count)}, learned)
+    record = run_record(model, env_config, config, gain, edge_radius)
+    state = args.out.with_suffix(".state.pt")
+    if args.resume and state.is_file():
+        read_state(state, record)
+    return model, metadata, env_config, gain, edge_radius
 
 
 COMMANDS = {"generate": _generate, "train": _train, "dagger": _dagger, "gain": _choose_gain, "rl": _run_rl}

@@ -41,6 +41,7 @@ def dagger(
     action_gain: float = 1.0,
     progress: bool = True,
     sample_every: int = 1,
+    edge_radius: float | None = None,
 ) -> tuple[TrainResult, list[dict]]:
     """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
     expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything.
@@ -52,7 +53,8 @@ def dagger(
     the last round's; when that is the initial model, its result's ``best_val_loss`` is its
     `validation_loss` on `base_data` and ``best_epoch`` is -1. Round i's training is logged to
     ``<log_csv stem>-round-<i>.csv`` and ``<tensorboard>/round-<i>`` when those are given. The
-    GNN drives and is scored with `action_gain` (see `policies.gnn.GNNPolicy`). `expert` is the
+    GNN drives and is scored with `action_gain` and the model's `edge_radius` (a checkpoint's
+    ``metadata["edge_radius"]``; see `policies.gnn.GNNPolicy`). `expert` is the
     dataset's expert settings (`imitation.dataset.make_expert`); every `sample_every`-th visited
     state is kept (as `imitation.dataset.generate` does). `rounds` and
     `episodes_per_round` must be integers >= 1; a round whose training diverges raises
@@ -70,7 +72,8 @@ def dagger(
     record = []
 
     def validation_reward(candidate: CoverageGNN) -> float:
-        return final_reward(GNNPolicy(candidate, action_gain=action_gain), env_config, validation_seeds)
+        return final_reward(GNNPolicy(candidate, action_gain=action_gain, edge_radius=edge_radius), env_config,
+                            validation_seeds)
 
     best_reward = validation_reward(model) if validation_seeds else -math.inf
     best: tuple[CoverageGNN, TrainResult | None] = (copy.deepcopy(model), None)
@@ -80,7 +83,8 @@ def dagger(
         seeds = list(range(first_seed + round_index * episodes_per_round, first_seed + (round_index + 1) * episodes_per_round))
         labeler = make_expert(expert)
         share = beta ** (round_index + 1) if beta > 0 else 0.0
-        driver = MixedDriver(labeler, GNNPolicy(model, action_gain=action_gain), share, seed=round_index)
+        learner = GNNPolicy(model, action_gain=action_gain, edge_radius=edge_radius)
+        driver = MixedDriver(labeler, learner, share, seed=round_index)
         visited = rollout(env_config, seeds, labeler, driver=driver, sample_every=sample_every)
         save_aggregate(Path(out) / f"round-{round_index:02d}", visited, env_config, expert or {}, sample_every,
                        note={"dagger_round": round_index, "expert_share": share})

@@ -49,7 +49,7 @@ naming the folder, shard and field, a damaged shard (checksum), a shard file nam
 folder, arrays whose shapes disagree with the manifest's config (``n_robots``, ``max_cycles``) or
 episode counts, a manifest whose episode total disagrees with its shards or with the episodes it
 was asked for (an unfinished generation), the same folder given twice, folders with different
-configs, and seeds in more than one shard (an episode must not be both trained and validated on).
+configs or experts, and seeds in more than one shard (an episode must not be both trained and validated on).
 """
 
 from __future__ import annotations
@@ -118,6 +118,20 @@ def make_expert(expert: dict | None = None) -> Any:
             raise ValueError(f"ClairvoyantCVT takes no settings, got {sorted(settings)}")
         return ClairvoyantCVT()
     return ExpertPolicy(**settings)
+
+
+def expert_settings(expert: dict | None = None) -> dict:
+    """The settings of the expert `make_expert` builds from `expert`, complete: ``"policy"`` and
+    every keyword argument of that policy with its default filled in, so that two datasets labelled
+    by the same expert record equal settings however they were written; `ValueError` as
+    `make_expert`."""
+    import inspect
+
+    labeler = make_expert(expert)
+    settings = {name: parameter.default for name, parameter in inspect.signature(type(labeler)).parameters.items()
+                if parameter.default is not inspect.Parameter.empty}
+    given = {key: value for key, value in (expert or {}).items() if key != "policy"}
+    return {"policy": type(labeler).__name__, **settings, **given}
 
 
 def rollout(
@@ -345,7 +359,8 @@ def _check_shard_entry(path: Path, index: str, entry: Any) -> None:
 
 def read_manifests(folders: Path | str | Iterable[Path | str]) -> list[dict]:
     """The manifests (`read_manifest`) of the dataset folders to be used together, cross-checked:
-    no folder given twice, one env config for all, and no seed in two shards of any of them.
+    no folder given twice, one env config and one expert (`expert_settings`) for all, and no seed
+    in two shards of any of them.
     Raises `DatasetError` naming the folders (and the differing config fields) otherwise."""
     folders = _folder_list(folders)
     if not folders:
@@ -364,6 +379,13 @@ def read_manifests(folders: Path | str | Iterable[Path | str]) -> list[dict]:
                   for key in sorted(set(first) | set(other)) if first.get(key) != other.get(key)]
         if fields:
             raise DatasetError(f"dataset configs differ: {folders[0]} and {folder} differ in {', '.join(fields)}")
+    experts = [expert_settings(manifest.get("expert")) for manifest in manifests]
+    for folder, expert in zip(folders[1:], experts[1:]):
+        fields = [f"{key} ({experts[0].get(key)!r} vs {expert.get(key)!r})"
+                  for key in sorted(set(experts[0]) | set(expert)) if experts[0].get(key) != expert.get(key)]
+        if fields:
+            raise DatasetError(f"dataset experts differ: {folders[0]} and {folder} were labelled by experts that "
+                               f"differ in {', '.join(fields)}")
     ranges = sorted(((*entry["seeds"], folder, index) for folder, manifest in zip(folders, manifests)
                      for index, entry in manifest["shards"].items()), key=lambda shard: shard[:2])
     furthest = None

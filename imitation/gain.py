@@ -20,14 +20,16 @@ from policies.gnn import CoverageGNN, GNNPolicy
 
 def sweep_action_gain(
     model: CoverageGNN, env_config: CoverageConfig, seeds: Sequence[int], gains: Sequence[float],
-    communication: bool = True,
+    communication: bool = True, edge_radius: float | None = None,
 ) -> list[dict]:
-    """For each gain: {"gain", "mean", "sem", "median"} of the final J over `seeds`."""
+    """For each gain: {"gain", "mean", "sem", "median"} of the final J over `seeds`, the model
+    deployed with `edge_radius` (a checkpoint's ``metadata["edge_radius"]``, see `GNNPolicy`)."""
     if not len(seeds):
         raise ValueError("sweep_action_gain needs at least one seed")
     table = []
     for gain in gains:
-        rewards = final_rewards(GNNPolicy(model, communication=communication, action_gain=gain), env_config, seeds)
+        policy = GNNPolicy(model, communication=communication, action_gain=gain, edge_radius=edge_radius)
+        rewards = final_rewards(policy, env_config, seeds)
         table.append({"gain": float(gain), "mean": float(rewards.mean()),
                       "sem": float(rewards.std(ddof=1) / np.sqrt(len(rewards))) if len(rewards) > 1 else float("nan"),
                       "median": float(np.median(rewards))})
@@ -36,11 +38,11 @@ def sweep_action_gain(
 
 def select_action_gain(
     model: CoverageGNN, env_config: CoverageConfig, seeds: Sequence[int], gains: Sequence[float],
-    communication: bool = True,
+    communication: bool = True, edge_radius: float | None = None,
 ) -> tuple[float, list[dict]]:
     """The gain with the highest mean final J over `seeds`, and the sweep's table."""
     if not len(gains):
         raise ValueError("select_action_gain needs at least one candidate gain")
-    table = sweep_action_gain(model, env_config, seeds, gains, communication)
+    table = sweep_action_gain(model, env_config, seeds, gains, communication, edge_radius)
     best = max(table, key=lambda row: row["mean"])
     return best["gain"], table

@@ -48,11 +48,15 @@ Algorithm (TorchRL's pieces: `coverage_env.torchrl_env.CoverageTorchRLEnv`, `Pro
   (deterministic mean policy, `validation_seeds`) is measured every `eval_every` iterations and the
   best model by it is kept (selection on validation seeds only).
 
-Outputs: a checkpoint (`policies.gnn.save_checkpoint`, the metadata of BC's
-`imitation.train.checkpoint_metadata` plus ``"rl"``), a CSV log, TensorBoard if asked, a learning
-curve PNG, and a state file (atomic writes every `state_every` iterations) from which a killed run
-resumes (`resume=True`) where its last state was written. A NaN or inf loss or weight raises
-`imitation.train.TrainingDiverged`.
+Outputs: a checkpoint (`policies.gnn.save_checkpoint`, the metadata of
+`imitation.provenance.checkpoint_metadata` plus ``"rl"``), a CSV log, TensorBoard if asked, a
+learning curve PNG, and a state file (atomic writes every `state_every` iterations) from which a
+killed run resumes (`resume=True`) where its last state was written. The state file records what
+the run is (`run_record`: its RLConfig, env config, architecture, initial weights' sha256, initial
+gain, edge radius); a resume whose record differs in anything but the budget (`BUDGET`) is refused
+naming the fields, as is a state file that cannot be read (`read_state`). A NaN or inf loss or
+weight raises `imitation.train.TrainingDiverged`. Models with perception are refused: the TorchRL
+env gives no map observations.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ import io
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -75,16 +79,14 @@ from coverage_env.cli import fraction, nonnegative_float, nonnegative_int, posit
 from coverage_env.config import CoverageConfig
 from coverage_env.files import atomic_write
 from coverage_env.seeds import RL_TRAINING, VALIDATION
-from imitation.train import (
-    TrainingDiverged,
-    checkpoint_metadata,
-    final_reward,
-    nonfinite_parameters,
-    tensorboard_writer,
-)
+from imitation.provenance import checkpoint_metadata
+from imitation.train import TrainingDiverged, final_reward, nonfinite_parameters, tensorboard_writer
 from policies.gnn import CoverageGNN, GNNPolicy, shift_operator
+from policies.gnn.checkpoint import _weights_sha256
+from policies.gnn.policy import relative_edge_scale
 
-__all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "speed_limited"]
+__all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "speed_limited",
+           "run_record", "read_state", "BUDGET"]
 
 GROUP = "robots"
 
@@ -209,12 +211,15 @@ def speed_limited(mu: torch.Tensor, max_speed: float) -> torch.Tensor:
 
 
 class GNNActorNet(nn.Module):
-    """CoverageGNN -> (loc, scale) of the Gaussian over every robot's action; any leading dims."""
+    """CoverageGNN -> (loc, scale) of the Gaussian over every robot's action; any leading dims.
+    `edge_scale` is the edge constant of the env it acts on (default: the model's own C; see
+    `policies.gnn.policy.relative_edge_scale`)."""
 
-    def __init__(self, model: CoverageGNN, max_speed: float, init_std: float) -> None:
+    def __init__(self, model: CoverageGNN, max_speed: float, init_std: float, edge_scale: float | None = None) -> None:
         super().__init__()
         self.gnn = model
         self.max_speed = float(max_speed)
+        self.edge_scale = model.config.edge_scale if edge_scale is None else float(edge_scale)
         self.log_std = nn.Parameter(torch.full((2,), math.log(init_std)))
 
     def forward(self, observation, *rest):
@@ -226,8 +231,7 @@ class GNNActorNet(nn.Module):
             x = observation
         lead, n = x.shape[:-2], x.shape[-2]
         x = x.reshape(-1, n, x.shape[-1])
-        shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.gnn.config.edge_scale,
-                               x.dtype)
+        shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.edge_scale, x.dtype)
         loc = speed_limited(self.gnn(x, shift), self.max_speed).reshape(*lead, n, 2)
         scale = self.log_std.exp().expand_as(loc)
         return loc, scale
@@ -262,13 +266,13 @@ def fold_gain(model: CoverageGNN, gain: float) -> CoverageGNN:
     return folded
 
 
-def _modules(model: CoverageGNN, env: Any, config: RLConfig):
+def _modules(model: CoverageGNN, env: Any, config: RLConfig, edge_scale: float):
     from tensordict.nn import TensorDictModule
     from torchrl.modules import IndependentNormal, ProbabilisticActor
 
     keys = [(GROUP, "observation")] + ([(GROUP, "area_offsets")] if model.config.area_offsets else [])
     keys += ["adjacency", "positions"]
-    net = GNNActorNet(model, env.max_speed, config.init_std)
+    net = GNNActorNet(model, env.max_speed, config.init_std, edge_scale)
     module = TensorDictModule(net, in_keys=keys, out_keys=[(GROUP, "loc"), (GROUP, "scale")])
     actor = ProbabilisticActor(module, in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "action")],
                                distribution_class=IndependentNormal, return_log_prob=True,
@@ -291,13 +295,18 @@ def train_ppo(
     curve_png: Path | None = None,
     levels: dict | None = None,
     progress: bool = True,
+    edge_radius: float | None = None,
 ) -> RLResult:
     """PPO on `model` (a `CoverageGNN`, trained or freshly initialised; see the module doc).
 
-    `initial_gain` is folded into the model first (1 leaves it). `levels` ({"Lloyd": J, "Expert": J}
-    on the validation set) are drawn on the learning curve and stored in the result; they are
-    computed here (Lloyd only, and the expert if `levels` is None and the set is small) when not
-    given. Returns the best model by validation final J (the initial model included).
+    `initial_gain` is folded into the model first (1 leaves it). `edge_radius` is the model's
+    (a checkpoint's ``metadata["edge_radius"]``): its actor and its validation use the edge
+    constant `GNNPolicy` deploys it with. `levels` ({"Lloyd": J, "Expert": J} on the validation
+    set) are drawn on the learning curve and stored in the result; Lloyd's is computed here when
+    not given. With `resume`, a state file at `state_path` is continued if its record
+    (`run_record`) is this run's up to the budget, else refused (`read_state`). Returns the best
+    model by validation final J (the initial model included). A model with perception raises
+    `ValueError` before any work.
     """
     import warnings
 
@@ -308,16 +317,20 @@ def train_ppo(
 
     from coverage_env.torchrl_env import CoverageTorchRLEnv
 
+    record = run_record(model, env_config, config, initial_gain, edge_radius)
+    saved = read_state(Path(state_path), record) if resume and state_path is not None and Path(state_path).is_file() \
+        else None
     if config.threads is not None:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
+    edge_scale = relative_edge_scale(model.config.edge_scale, edge_radius, env_config)
     env_config = env_config.replace(reward_mode=config.reward_mode)
     env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
                              robot_rewards=config.credit == "robot")
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)
-    net, actor, critic_net, critic = _modules(model, env, config)
+    net, actor, critic_net, critic = _modules(model, env, config, edge_scale)
     loss_module = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_bonus=config.entropy_coef > 0,
                               entropy_coeff=config.entropy_coef, critic_coeff=config.critic_coef,
                               loss_critic_type="l2", normalize_advantage=True, functional=False)
@@ -327,7 +340,7 @@ def train_ppo(
     loss_module.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda)
     gae = loss_module.value_estimator
     actor_keys = actor.module[0].in_keys
-    initial_net = GNNActorNet(initial, env.max_speed, 1.0)
+    initial_net = GNNActorNet(initial, env.max_speed, 1.0, edge_scale)
     actor_opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     critic_opt = torch.optim.Adam(critic_net.parameters(), lr=config.critic_lr)
 
@@ -335,16 +348,18 @@ def train_ppo(
     val_seeds = list(range(val_first, val_first + val_count))
     state = {"iteration": 0, "elapsed": 0.0, "history": [], "best_validation": -math.inf, "best_iteration": -1,
              "best_state": None, "levels": dict(levels or {})}
-    if resume and state_path is not None and Path(state_path).is_file():
-        saved = torch.load(state_path, weights_only=True)
-        net.load_state_dict(saved["actor"])
-        critic_net.load_state_dict(saved["critic"])
-        actor_opt.load_state_dict(saved["actor_optimizer"])
-        critic_opt.load_state_dict(saved["critic_optimizer"])
-        initial.load_state_dict(saved["initial"])
-        torch.set_rng_state(saved["torch_rng"])
-        meta = json.loads(saved["meta_json"])
-        state.update(meta)
+    if saved is not None:
+        try:
+            net.load_state_dict(saved["actor"])
+            critic_net.load_state_dict(saved["critic"])
+            actor_opt.load_state_dict(saved["actor_optimizer"])
+            critic_opt.load_state_dict(saved["critic_optimizer"])
+            initial.load_state_dict(saved["initial"])
+            torch.set_rng_state(saved["torch_rng"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as error:
+            raise ValueError(f"{state_path}: the state file's tensors do not fit this run: "
+                             f"{_first_line(error)}; delete it to start over") from None
+        state.update(saved["meta"])
         state["best_state"] = saved["best_state"]
         if log_csv is not None:
             _rewrite_csv(Path(log_csv), state["history"])
@@ -354,7 +369,7 @@ def train_ppo(
         state["levels"]["Lloyd"] = final_reward(LloydPolicy(), env_config, val_seeds)
     writer = tensorboard_writer(tensorboard)
 
-    deployed = GNNPolicy(model, action_gain=1.0)  # follows the training weights (see GNNPolicy)
+    deployed = GNNPolicy(model, action_gain=1.0, edge_radius=edge_radius)  # follows the training weights
 
     def validate() -> float:
         return final_reward(deployed, env_config, val_seeds)
@@ -421,7 +436,7 @@ def train_ppo(
         bar.set_postfix(J=f"{row['train_final_reward']:.1f}", best=f"{state['best_validation']:.1f}")
         state["elapsed"] = time.perf_counter() - started
         if state_path is not None and ((it + 1) % config.state_every == 0 or last):
-            _save_state(Path(state_path), net, critic_net, (actor_opt, critic_opt), initial, state)
+            _save_state(Path(state_path), net, critic_net, (actor_opt, critic_opt), initial, state, record)
         if curve_png is not None and evaluated:
             learning_curve(state["history"], state["levels"], curve_png,
                            f"PPO, {config.num_envs} episodes/iteration, {state['elapsed'] / 60:.1f} min; validation: "
@@ -507,8 +522,74 @@ def _update(flat, loss_module, net, critic_net, optimizers, config: RLConfig, cr
     return sums, updates
 
 
-def _save_state(path: Path, net, critic_net, optimizers, initial, state: dict) -> None:
-    meta = {k: v for k, v in state.items() if k != "best_state"}
+#: The RLConfig fields a resumed run may change: its budget.
+BUDGET = ("iterations", "minutes")
+#: The arrays of a state file besides its ``meta_json``.
+_STATE_TENSORS = ("actor", "critic", "actor_optimizer", "critic_optimizer", "initial", "torch_rng", "best_state")
+
+
+def run_record(model: CoverageGNN, env_config: CoverageConfig, config: RLConfig, initial_gain: float = 1.0,
+               edge_radius: float | None = None) -> dict:
+    """What a PPO run is, as its state file records it (JSON): its RLConfig less the `BUDGET`, the
+    env config, the architecture, the sha256 of the initial weights (before `initial_gain` is
+    folded in), the initial gain, the edge radius and the validation seeds. `ValueError` for a
+    model PPO cannot train: one with perception (the TorchRL env gives no map observations)."""
+    if model.config.takes_maps:
+        raise ValueError(f"PPO cannot train a GNN with perception (perception={model.config.perception!r}): the "
+                         "TorchRL env gives no map observations; fine-tune a model without perception")
+    settings = {name: value for name, value in asdict(config).items() if name not in BUDGET}
+    return json.loads(json.dumps({
+        "rl_config": settings, "env_config": env_config.to_json(), "architecture": model.config.to_dict(),
+        "initial_weights_sha256": _weights_sha256(model.state_dict()), "initial_gain": float(initial_gain),
+        "edge_radius": edge_radius, "validation_seeds": list(config.validation_seeds)}))
+
+
+def read_state(path: Path, record: dict) -> dict:
+    """The state file `path` of a run whose `run_record` is `record`, to resume from: its tensors
+    and its ``"meta"`` (the run's progress). `ValueError`, one line naming the file, for a file
+    that cannot be read or lacks a part, or one written by a run that differs from `record`
+    (naming every differing field: anything but the budget)."""
+    try:
+        saved = torch.load(path, weights_only=True)
+    except Exception as error:  # noqa: BLE001 - any unreadable file is the same refusal
+        raise ValueError(f"{path}: not a readable PPO state file ({_first_line(error)}); delete it to start "
+                         "over") from None
+    missing = [key for key in (*_STATE_TENSORS, "meta_json") if not isinstance(saved, dict) or key not in saved]
+    if missing:
+        raise ValueError(f"{path}: not a PPO state file: it lacks {missing}; delete it to start over")
+    try:
+        meta = json.loads(saved["meta_json"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{path}: the state file's meta_json is not JSON ({error}); delete it to start over") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("record"), dict):
+        raise ValueError(f"{path}: the state file records no run (written by an older version); delete it to start "
+                         "over")
+    differences = _differences(meta.pop("record"), record)
+    if differences:
+        raise ValueError(f"{path} is the state of another run: it differs in {'; '.join(differences)} (only "
+                         f"{' and '.join(BUDGET)} may change on --resume); delete it or choose another --out")
+    return {**{key: saved[key] for key in _STATE_TENSORS}, "meta": meta}
+
+
+def _differences(saved: dict, wanted: dict, prefix: str = "") -> list[str]:
+    """``"field (saved value in the state file, wanted value now)"`` for every leaf that differs."""
+    out = []
+    for key in sorted(set(saved) | set(wanted)):
+        have, want = saved.get(key), wanted.get(key)
+        if isinstance(have, dict) and isinstance(want, dict):
+            out += _differences(have, want, f"{prefix}{key}.")
+        elif have != want:
+            out.append(f"{prefix}{key} ({have!r} in the state file, {want!r} now)")
+    return out
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def _save_state(path: Path, net, critic_net, optimizers, initial, state: dict, record: dict) -> None:
+    meta = {**{k: v for k, v in state.items() if k != "best_state"}, "record": record}
     blob = {"actor": net.state_dict(), "critic": critic_net.state_dict(), "actor_optimizer": optimizers[0].state_dict(),
             "critic_optimizer": optimizers[1].state_dict(),
             "initial": initial.state_dict(), "torch_rng": torch.get_rng_state(), "best_state": state["best_state"],
@@ -582,15 +663,20 @@ def learning_curve(history: Sequence[dict], levels: dict, path: Path, title: str
 
 
 def rl_metadata(env_config: CoverageConfig, result: RLResult, config: RLConfig, command: str,
-                initial_checkpoint: str | None, initial_metadata: dict | None, initial_gain: float) -> dict:
-    """The checkpoint metadata of an RL model: BC's keys (`imitation.train.checkpoint_metadata`) plus "rl"."""
+                initial_checkpoint: str | None, initial_metadata: dict | None, initial_gain: float,
+                edge_radius: float | None = None) -> dict:
+    """The checkpoint metadata of an RL model (`imitation.provenance.checkpoint_metadata`): its own
+    episodes as the data, gain 1 (the initial gain is folded in), the model's `edge_radius`, the
+    initial checkpoint with its weights' sha256, training and data, and "rl"."""
     seeds_used = [config.first_seed, config.first_seed + result.env_steps // env_config.max_cycles - 1]
     data = {"episodes": result.env_steps // env_config.max_cycles, "seed_ranges": [seeds_used],
             "samples": result.env_steps * env_config.n_robots, "folders": []}
+    initial_metadata = initial_metadata or {}
     extra = {
-        "action_gain": 1.0,
         "initial_checkpoint": initial_checkpoint,
-        "initial_training": (initial_metadata or {}).get("training"),
+        "initial_weights_sha256": initial_metadata.get("weights_sha256"),
+        "initial_training": initial_metadata.get("training"),
+        "initial_data": initial_metadata.get("data"),
         "rl": {"algorithm": "PPO (TorchRL ClipPPOLoss, GAE), GNN actor, centralized MLP critic",
                "initial_gain_folded": initial_gain, "validation_seeds": list(config.validation_seeds),
                "levels_on_validation": result.levels,
@@ -599,4 +685,5 @@ def rl_metadata(env_config: CoverageConfig, result: RLResult, config: RLConfig, 
         "selection": f"best mean final J on {config.validation_seeds[1]} validation episodes (seeds from "
                      f"{config.validation_seeds[0]}), checked every {config.eval_every} iterations (the start included)",
     }
-    return checkpoint_metadata(env_config.replace(reward_mode="coverage"), data, result, config, command, extra)
+    return checkpoint_metadata(env_config.replace(reward_mode="coverage"), data, result, config, command,
+                               {"action_gain": 1.0, "edge_radius": edge_radius}, extra)

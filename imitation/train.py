@@ -15,7 +15,7 @@ from __future__ import annotations
 import csv
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -304,18 +304,6 @@ def final_rewards(policy: Any, env_config: CoverageConfig, seeds: Sequence[int])
 def final_reward(policy: Any, env_config: CoverageConfig, seeds: Sequence[int]) -> float:
     """Mean coverage reward J at the end of one episode per seed, driven by `policy`."""
     return float(final_rewards(policy, env_config, seeds).mean())
-
-
-def checkpoint_metadata(env_config: CoverageConfig, data_summary: dict, result: TrainResult, train_config: TrainConfig,
-                        command: str, extra: dict | None = None) -> dict:
-    """The metadata every shipped checkpoint carries."""
-    return {
-        "env_config": env_config.to_json(),
-        "data": data_summary,
-        "training": {**asdict(train_config), **result.summary()},
-        "command": command,
-        **(extra or {}),
-    }
 
 
 class _CsvLog:

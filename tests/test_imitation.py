@@ -23,7 +23,8 @@ from imitation.dataset import (
     load,
     with_area_offsets,
 )
-from imitation.train import TrainConfig, checkpoint_metadata, train_bc
+from imitation.provenance import checkpoint_metadata
+from imitation.train import TrainConfig, train_bc
 from policies.gnn import GNNConfig, GNNPolicy, load_checkpoint, save_checkpoint
 from tests.envs import EXPERT, SMALL
 
@@ -43,7 +44,8 @@ def test_pipeline_in_miniature(tmp_path):
     result = train_bc(data, GNNConfig(k_hops=1), train, progress=False)
     assert result.history[1]["train_loss"] < result.history[0]["train_loss"]
     path = save_checkpoint(tmp_path / "model.pt", result.model,
-                           checkpoint_metadata(SMALL, {"episodes": 6}, result, train, "test"))
+                           checkpoint_metadata(SMALL, {"episodes": 6}, result, train, "test",
+                                               {"action_gain": 1.0, "edge_radius": None}))
     raw = torch.load(path, weights_only=True)
     assert set(raw) == {"state_dict", "metadata_json"}
     policy = GNNPolicy.from_checkpoint(path, expected_config=SMALL)

@@ -149,16 +149,8 @@ class GNNPolicy:
         self._set_edge_scale(sim.config)
 
     def _set_edge_scale(self, config: Any) -> None:
-        """C for an env of `config`: the model's, scaled by edge_radius / comm_radius when
-        `edge_radius` is set."""
-        self.edge_scale = self.model.config.edge_scale
-        if self.edge_radius is None:
-            return
-        radius = getattr(config, "comm_radius", math.inf)
-        if not math.isfinite(radius):
-            raise ValueError(f"this GNN's edge weights are relative to the communication range (edge_radius="
-                             f"{self.edge_radius}), but the env's comm_radius is {radius}")
-        self.edge_scale = self.model.config.edge_scale * self.edge_radius / radius
+        """C for an env of `config` (`relative_edge_scale`)."""
+        self.edge_scale = relative_edge_scale(self.model.config.edge_scale, self.edge_radius, config)
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, np.ndarray]:
         agents = list(observations)
@@ -249,6 +241,19 @@ class GNNPolicy:
         if self._float64 is None or self._float64[0] != identity:
             self._float64 = identity, copy.deepcopy(self.model).to(torch.float64).requires_grad_(False)
         return self._float64[1]
+
+
+def relative_edge_scale(edge_scale: float, edge_radius: float | None, config: Any) -> float:
+    """The edge constant a model of constant `edge_scale` (C) uses on an env of `config`: C, or
+    with `edge_radius` C · edge_radius / comm_radius; `ValueError` for an `edge_radius` on an env
+    of infinite range."""
+    if edge_radius is None:
+        return edge_scale
+    radius = getattr(config, "comm_radius", math.inf)
+    if not math.isfinite(radius):
+        raise ValueError(f"this GNN's edge weights are relative to the communication range (edge_radius="
+                         f"{edge_radius}), but the env's comm_radius is {radius}")
+    return edge_scale * edge_radius / radius
 
 
 def _config_of(env: Any) -> Any:
