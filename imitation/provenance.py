@@ -112,7 +112,7 @@ def checkpoint_env_config(metadata: Mapping[str, Any]) -> CoverageConfig:
 def check_env_config(checkpoint: CoverageConfig, data: CoverageConfig, path: Path | str, what: str) -> None:
     """`ValueError` naming every field in which the env config of the checkpoint `path` differs
     from the env config of `what` (e.g. "the data")."""
-    ours, theirs = checkpoint.to_json(), data.to_json()
+    ours, theirs = ({**config.to_dict(), **config.to_json()} for config in (checkpoint, data))
     fields = [f"{key} ({ours.get(key)!r} vs {theirs.get(key)!r})" for key in sorted(set(ours) | set(theirs))
               if ours.get(key) != theirs.get(key)]
     if fields:
