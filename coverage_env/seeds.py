@@ -89,7 +89,10 @@ def check_seed_use(learning: Mapping[str, range], choosing: Mapping[str, range] 
     if clash:
         raise ValueError(f"seed ranges named {clash} are both learned from and chosen on")
     check_disjoint(**learning, **choosing)
+    reserved = {role.name: (f"reserved {role.name}", role.seeds()) for role in NOT_LEARNED_FROM}
     for name, seeds in learning.items():
-        check_disjoint(**{name: seeds}, **{f"reserved {role.name}": role.seeds() for role in NOT_LEARNED_FROM})
+        for other, others in reserved.values():
+            check_disjoint(**{name: seeds, other: others})
     for name, seeds in choosing.items():
-        check_disjoint(**{name: seeds}, **{f"reserved {role.name}": role.seeds() for role in REPORTED}, **learned)
+        for other, others in [reserved[role.name] for role in REPORTED] + list(learned.items()):
+            check_disjoint(**{name: seeds, other: others})

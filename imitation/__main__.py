@@ -248,7 +248,8 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
                                 beta=args.beta, validation_seeds=validation, log_csv=args.log,
                                 tensorboard=args.tensorboard, action_gain=args.action_gain,
                                 sample_every=manifests[0].get("sample_every", 1), edge_radius=settings["edge_radius"])
-        extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init),
+        extra = {"dagger_rounds": rounds, "validation_seeds": [validation.start, len(validation)],
+                 "initial_checkpoint": str(args.init),
                  "initial_weights_sha256": metadata["weights_sha256"], "initial_training": metadata.get("training")}
         save_checkpoint(args.out, result.model, checkpoint_metadata(
             env_config, record, result, config, command, {**settings, "action_gain": args.action_gain}, extra))

@@ -262,3 +262,98 @@ def test_dagger_refuses_a_checkpoint_of_another_env_config(trained, tmp_path, ca
                     "1", "--out", str(tmp_path / "m.pt")], capsys, tmp_path)
     assert "differs from that of the data" in err and "comm_radius (inf vs 20.0)" in err
     assert "max_cycles (64 vs 8)" in err
+
+
+# ------------------------------------------------------------- the pipeline, with random options
+#: Faults the pipeline test injects, by the stage that must refuse them.
+FAULTS = {"generate": "a dataset on the test seeds", "train": "a second dataset of another expert",
+          "dagger": "rollouts on the data's seeds", "rl-k-hops": "--k-hops other than the checkpoint's",
+          "rl-seeds": "PPO episodes running into the validation seeds"}
+
+
+@pytest.mark.slow
+def test_the_pipeline_either_records_everything_or_refuses_in_one_line(capsys):
+    """generate -> train -> dagger -> rl -> evaluate with random options: each command completes with
+    consistent metadata (every setting the policy needs recorded, the seeds of every role
+    disjoint) or, for an incompatible option set, is refused with one line and writes nothing."""
+    import tempfile
+
+    from hypothesis import HealthCheck, Phase, example, given, settings
+    from hypothesis import strategies as st
+
+    from benchmarks.evaluate import evaluate_env
+    from coverage_env.seeds import TEST
+
+    @settings(max_examples=3, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True,
+              phases=[Phase.explicit, Phase.generate])
+    @given(k_hops=st.integers(0, 2), area_offsets=st.booleans(), relative_edges=st.booleans(),
+           comm_radius=st.sampled_from([None, 20.0]), gain=st.sampled_from([None, 1.5]),
+           faults=st.sets(st.sampled_from(sorted(FAULTS))))
+    @example(k_hops=1, area_offsets=True, relative_edges=True, comm_radius=20.0, gain=1.5, faults=set(FAULTS))
+    @example(k_hops=2, area_offsets=False, relative_edges=True, comm_radius=None, gain=None, faults=set())
+    def run(k_hops, area_offsets, relative_edges, comm_radius, gain, faults):
+        with tempfile.TemporaryDirectory() as name:
+            folder = Path(name)
+            config = SMALL if comm_radius is None else SMALL.replace(comm_radius=comm_radius)
+            env = ["--max-cycles", "8", *(["--comm-radius", str(comm_radius)] if comm_radius else [])]
+            generate_ = ["generate", "--episodes", "3", "--shard-size", "3", "--expert-runs", "2", "--workers", "1", *env]
+            if "generate" in faults:
+                _refused([*generate_, "--out", str(folder / "bad"), "--first-seed", str(TEST.first - 1)], capsys, folder)
+            main([*generate_, "--out", str(folder / "data")])
+            data = str(folder / "data")
+
+            train = ["train", "--data", data, "--k-hops", str(k_hops), "--epochs", "1", "--batch-size", "8",
+                     *(["--area-offsets"] if area_offsets else []), "--out", str(folder / "bc.pt")]
+            if "train" in faults:
+                main(["generate", "--episodes", "1", "--expert-runs", "3", "--workers", "1", "--first-seed", "50", *env,
+                      "--out", str(folder / "other")])
+                assert "experts differ" in _refused([*train[:2], data, str(folder / "other"), *train[3:]], capsys,
+                                                    folder)
+            relative = relative_edges and comm_radius is not None
+            if relative_edges and not relative:
+                assert "--relative-edges needs a finite" in _refused([*train, "--relative-edges"], capsys, folder)
+            main([*train, *(["--relative-edges"] if relative else [])])
+
+            dagger_ = ["dagger", "--data", data, "--init", str(folder / "bc.pt"), "--rounds", "1",
+                       "--episodes-per-round", "1", "--epochs", "1", "--batch-size", "8", "--validation-episodes", "1",
+                       "--out", str(folder / "dagger.pt")]
+            if "dagger" in faults:
+                _refused([*dagger_, "--first-seed", "1"], capsys, folder)
+            main(dagger_)
+
+            rl = ["rl", "--init", str(folder / "dagger.pt"), "--out", str(folder / "rl.pt"), *TINY_RL_ARGS,
+                  *(["--gain", str(gain)] if gain else [])]
+            if "rl-k-hops" in faults:
+                assert "conflicts with" in _refused([*rl, "--k-hops", str(k_hops + 1)], capsys, folder)
+            if "rl-seeds" in faults:
+                assert "overlap" in _refused([*rl, "--first-seed", "1999999"], capsys, folder)
+            main(rl)
+
+            records = {name: load_checkpoint(folder / f"{name}.pt")[1] for name in ("bc", "dagger", "rl")}
+            learned, chosen = {}, {}
+            for stage, metadata in records.items():
+                assert metadata["env_config"] == config.to_json(), stage
+                assert metadata["architecture"]["k_hops"] == k_hops, stage
+                assert metadata["architecture"]["area_offsets"] == area_offsets, stage
+                assert metadata["edge_radius"] == (comm_radius if relative else None), stage
+                assert metadata["action_gain"] == 1.0, stage
+                assert metadata["command"].startswith(f"python -m imitation {'train' if stage == 'bc' else stage} ")
+                for i, (first, last) in enumerate(metadata["data"]["seed_ranges"]):
+                    learned[f"{stage} data {i}"] = range(first, last + 1)
+            for stage in ("bc", "dagger"):
+                assert records[stage]["data"]["expert"] == expert_settings({"n_runs": 2}), stage
+            first, count = records["dagger"]["validation_seeds"]
+            chosen["dagger validation"] = range(first, first + count)
+            first, count = records["rl"]["rl"]["validation_seeds"]
+            chosen["rl validation"] = range(first, first + count)
+            assert records["rl"]["rl"]["initial_gain_folded"] == (gain or 1.0)
+            assert records["rl"]["initial_weights_sha256"] == records["dagger"]["weights_sha256"]
+            for name, seeds in chosen.items():  # the validation sets may be shared between stages
+                check_seed_use({}, {name: seeds}, learned)
+            for name, seeds in learned.items():
+                check_seed_use({name: seeds})
+            policy = GNNPolicy.from_checkpoint(folder / "rl.pt", expected_config=config)
+            assert policy.edge_radius == records["rl"]["edge_radius"]
+            assert torch.isfinite(torch.as_tensor(evaluate_env(policy, config, [TEST.first]).rewards)).all()
+
+    run()

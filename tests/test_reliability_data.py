@@ -84,8 +84,10 @@ def test_generate_into_a_folder_another_process_writes_is_refused_until_that_pro
 def test_train_and_dagger_refuse_a_checkpoint_folder_another_writer_holds(command, datasets, tmp_path, capsys):
     from imitation.__main__ import main
 
-    init = tmp_path / "init.pt"
-    init.write_bytes(b"not read: the lock is taken first")
+    from policies.gnn import CoverageGNN, GNNConfig, save_checkpoint
+
+    # The inputs are checked before the lock is taken: a valid checkpoint of the data's env config.
+    init = save_checkpoint(tmp_path / "init.pt", CoverageGNN(GNNConfig(k_hops=1)), {"env_config": SMALL})
     argv = [command, "--data", str(datasets[0]), "--out", str(tmp_path / "models" / "m.pt"), "--epochs", "1"]
     with writer_lock(tmp_path / "models"):
         line = _cli_error(main, argv + (["--init", str(init)] if command == "dagger" else []), capsys)
