@@ -35,7 +35,7 @@ from coverage_env.cli import nonnegative_int, output_folder, positive_int
 from coverage_env.config import CoverageConfig
 from coverage_env.env import CoverageEnv
 from coverage_env.files import write_json_atomic
-from coverage_env.seeds import TEST
+from coverage_env.seeds import TEST, check_seed_use
 from policies import ExpertPolicy, LloydPolicy
 
 
@@ -91,6 +91,7 @@ def controllers(shipped: Sequence[str] = tuple(CHECKPOINTS)) -> dict:
 
 
 def run(args: argparse.Namespace) -> None:
+    from imitation.provenance import used_seeds
     from policies.gnn import GNNPolicy
 
     config = CoverageConfig()
@@ -107,6 +108,13 @@ def run(args: argparse.Namespace) -> None:
     policies = {"Lloyd": shipped["Lloyd"], **learned, "Expert": shipped["Expert"]}
     if args.versus is not None and args.versus not in policies:
         raise SystemExit(f"--versus {args.versus!r} is not among the controllers: {', '.join(policies)}")
+    used = {}
+    for name, policy in learned.items():
+        used.update(used_seeds(policy.metadata or {}, name))
+    try:
+        check_seed_use({}, reporting={"evaluation": seeds}, learned=used)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
     results = {name: evaluate(policy, config, seeds, progress=name) for name, policy in policies.items()}
     write_results(results, args.out, "Lloyd vs GNN vs expert (N=10, r=2)")
     comparison = compare_to_baselines(results, versus=args.versus)

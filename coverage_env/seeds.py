@@ -18,11 +18,12 @@ range          seeds                   used by
 and the experiment runner refuses to train on seeds that overlap its evaluation seeds
 (`check_disjoint`).
 
-Every command that draws seeds (``python -m imitation generate/train/dagger/rl/gain``) passes the
-ranges it will use to `check_seed_use` before any work: the ranges it learns from and those it
-chooses on must be disjoint from each other, the ranges it learns from must stay out of
-`NOT_LEARNED_FROM`, the ranges it chooses on out of `REPORTED` and out of the ranges the model it
-starts from learned from.
+Every command that draws seeds (``python -m imitation generate/train/dagger/rl/gain``,
+``python -m benchmarks main``) passes the ranges it will use to `check_seed_use` before any work:
+the ranges it learns from, chooses on and reports on must be disjoint from each other, the ranges it
+learns from must stay out of `NOT_LEARNED_FROM`, the ranges it chooses on out of `REPORTED`, and
+the ranges it chooses or reports on out of those the models it starts from or evaluates were
+trained or chosen on.
 """
 
 from __future__ import annotations
@@ -74,25 +75,29 @@ NOT_LEARNED_FROM = (VALIDATION, SELECTION, *REPORTED)
 
 
 def check_seed_use(learning: Mapping[str, range], choosing: Mapping[str, range] | None = None,
-                   learned: Mapping[str, range] | None = None) -> None:
+                   learned: Mapping[str, range] | None = None, reporting: Mapping[str, range] | None = None) -> None:
     """The seed discipline of a command, checked before it does any work; `ValueError` naming the
     two overlapping ranges (`check_disjoint`).
 
     `learning`: the named ranges whose episodes the command learns from (expert data, rollouts,
-    PPO's episodes); `choosing`: those it selects a model or a setting on (validation); `learned`:
-    those the model it starts from was trained on (its checkpoint's record). The ranges of
-    `learning` and `choosing` are pairwise disjoint; those of `learning` avoid `NOT_LEARNED_FROM`,
-    those of `choosing` avoid `REPORTED` and `learned`.
+    PPO's episodes); `choosing`: those it selects a model or a setting on (validation); `reporting`:
+    those whose results it reports (evaluations); `learned`: those the models it starts from or
+    evaluates were trained or chosen on (their checkpoints' records). The ranges of `learning`,
+    `choosing` and `reporting` are pairwise disjoint; those of `learning` avoid `NOT_LEARNED_FROM`,
+    those of `choosing` avoid `REPORTED` and `learned`, those of `reporting` avoid `learned`.
     """
-    choosing, learned = dict(choosing or {}), dict(learned or {})
-    clash = sorted((set(learning) | set(learned)) & set(choosing))
+    choosing, learned, reporting = dict(choosing or {}), dict(learned or {}), dict(reporting or {})
+    clash = sorted((set(learning) | set(learned)) & (set(choosing) | set(reporting)) | set(choosing) & set(reporting))
     if clash:
-        raise ValueError(f"seed ranges named {clash} are both learned from and chosen on")
-    check_disjoint(**learning, **choosing)
+        raise ValueError(f"seed ranges named {clash} are given two roles")
+    check_disjoint(**learning, **choosing, **reporting)
     reserved = {role.name: (f"reserved {role.name}", role.seeds()) for role in NOT_LEARNED_FROM}
     for name, seeds in learning.items():
         for other, others in reserved.values():
             check_disjoint(**{name: seeds, other: others})
     for name, seeds in choosing.items():
         for other, others in [reserved[role.name] for role in REPORTED] + list(learned.items()):
+            check_disjoint(**{name: seeds, other: others})
+    for name, seeds in reporting.items():
+        for other, others in learned.items():
             check_disjoint(**{name: seeds, other: others})

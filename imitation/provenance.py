@@ -22,7 +22,8 @@ besides the weights: DAgger and PPO carry them from the checkpoint they start fr
 and drive, validate and record with them. A command that continues a checkpoint compares it with
 what it is asked to do (`check_env_config`, `check_architecture_options`) and refuses a mismatch
 naming the field; the seeds it draws go through `coverage_env.seeds.check_seed_use`, with the seeds
-the checkpoint learned from (`learned_seeds`).
+the checkpoint learned from (`learned_seeds`) or, for an evaluation, was trained or chosen on
+(`used_seeds`).
 """
 
 from __future__ import annotations
@@ -102,6 +103,26 @@ def learned_seeds(metadata: Mapping[str, Any], path: Path | str) -> dict[str, ra
                                               and r[0] <= r[1] + 1 for r in ranges)):
         raise ValueError(f"{path}: metadata data.seed_ranges={ranges!r}: expected a list of [first, last] seed pairs")
     return {f"{path}'s training data ({i})": range(first, last + 1) for i, (first, last) in enumerate(ranges)}
+
+
+def used_seeds(metadata: Mapping[str, Any], path: Path | str) -> dict[str, range]:
+    """The seed ranges a checkpoint records it was trained on (`learned_seeds`) or chosen on (its
+    validation seeds, ``rl.validation_seeds``, and its gain's, ``action_gain_selection.seeds``),
+    named for `coverage_env.seeds.check_seed_use`; `ValueError` naming `path` for a malformed record."""
+    used = learned_seeds(metadata, path)
+    rl = metadata.get("rl") if isinstance(metadata.get("rl"), dict) else {}
+    for key, pair in (("validation", metadata.get("validation_seeds")), ("validation", rl.get("validation_seeds"))):
+        if pair is not None:
+            if not (isinstance(pair, list) and len(pair) == 2 and all(map(is_int, pair)) and pair[1] >= 0):
+                raise ValueError(f"{path}: metadata validation_seeds={pair!r}: expected [first, count]")
+            used[f"{path}'s {key}"] = range(pair[0], pair[0] + pair[1])
+    selection = metadata.get("action_gain_selection")
+    if isinstance(selection, dict) and "seeds" in selection:
+        pair = selection["seeds"]
+        if not (isinstance(pair, list) and len(pair) == 2 and all(map(is_int, pair)) and pair[0] <= pair[1]):
+            raise ValueError(f"{path}: metadata action_gain_selection.seeds={pair!r}: expected [first, last]")
+        used[f"{path}'s gain selection"] = range(pair[0], pair[1] + 1)
+    return used
 
 
 def checkpoint_env_config(metadata: Mapping[str, Any]) -> CoverageConfig:

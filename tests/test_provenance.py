@@ -154,6 +154,19 @@ def test_every_command_checks_its_seeds_before_any_work(trained, tmp_path, capsy
     assert "gain selection seeds 1..2 overlap" in err and "training data" in err
 
 
+def test_an_evaluation_on_seeds_a_model_was_trained_or_chosen_on_is_refused(tmp_path):
+    from benchmarks.__main__ import main as benchmarks
+
+    with pytest.raises(SystemExit, match=r"error: evaluation seeds 2000000..2000001 overlap the GNN \(K=2\)'s "
+                                         r"gain selection seeds 2000000..2001999") as exit_:
+        benchmarks(["main", "--trials", "2", "--first-seed", "2000000", "--controllers", "GNN (K=2)",
+                    "--out", str(tmp_path / "out")])
+    with pytest.raises(SystemExit, match=r"evaluation seeds 3..4 overlap the mine's training data \(0\) seeds 0..3999"):
+        benchmarks(["main", "--trials", "2", "--first-seed", "3", "--controllers", "GNN (K=2, RL)", "--checkpoint",
+                    f"mine={ROOT / 'policies' / 'checkpoints' / 'paper-k2.pt'}", "--out", str(tmp_path / "out")])
+    assert "\n" not in str(exit_.value) and not (tmp_path / "out").exists()
+
+
 # --------------------------------------------------------------- items 1 and 10: the RL state file
 @pytest.fixture(scope="module")
 def state(trained):
