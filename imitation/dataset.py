@@ -359,8 +359,8 @@ def _check_shard_entry(path: Path, index: str, entry: Any) -> None:
 
 def read_manifests(folders: Path | str | Iterable[Path | str]) -> list[dict]:
     """The manifests (`read_manifest`) of the dataset folders to be used together, cross-checked:
-    no folder given twice, one env config and one expert (`expert_settings`) for all, and no seed
-    in two shards of any of them.
+    no folder given twice, one env config, one expert (`expert_settings`) and one sampling
+    (``sample_every``) for all, and no seed in two shards of any of them.
     Raises `DatasetError` naming the folders (and the differing config fields) otherwise."""
     folders = _folder_list(folders)
     if not folders:
@@ -379,6 +379,10 @@ def read_manifests(folders: Path | str | Iterable[Path | str]) -> list[dict]:
                   for key in sorted(set(first) | set(other)) if first.get(key) != other.get(key)]
         if fields:
             raise DatasetError(f"dataset configs differ: {folders[0]} and {folder} differ in {', '.join(fields)}")
+    every = {manifest.get("sample_every", 1) for manifest in manifests}
+    if len(every) > 1:
+        raise DatasetError(f"datasets {list(map(str, folders))} keep different shares of their states (sample_every "
+                           f"{sorted(every)}): their episodes have different lengths")
     experts = [expert_settings(manifest.get("expert")) for manifest in manifests]
     for folder, expert in zip(folders[1:], experts[1:]):
         fields = [f"{key} ({experts[0].get(key)!r} vs {expert.get(key)!r})"
@@ -408,18 +412,13 @@ def load(folders: Path | str | Iterable[Path | str]) -> dict[str, np.ndarray]:
     allocated once, so that loading needs no second copy of the data).
 
     Checks the manifests (`read_manifests`), that each folder holds every episode its manifest
-    declares and was asked for, that all folders keep as many states per episode (the same
-    ``sample_every``), and every shard: its checksum, and its arrays' dtypes and shapes against
+    declares and was asked for, and every shard: its checksum, and its arrays' dtypes and shapes against
     the manifest's config (``n_robots``, ``max_cycles``), its episode count and seed range.
     Raises `DatasetError` naming the folder, shard and field of the first disagreement.
     """
     folders = _folder_list(folders)
     manifests = read_manifests(folders)
     names = _arrays_of(CoverageConfig.from_json(manifests[0]["config"]))
-    every = {manifest.get("sample_every", 1) for manifest in manifests}
-    if len(every) > 1:
-        raise DatasetError(f"datasets {list(map(str, folders))} keep different shares of their states (sample_every "
-                           f"{sorted(every)}): their episodes have different lengths")
     for folder, manifest in zip(folders, manifests):
         held = sum(entry["episodes"] for entry in manifest["shards"].values())
         if held != manifest["episodes"]:
