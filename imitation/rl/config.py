@@ -1,0 +1,102 @@
+"""`RLConfig`: the hyperparameters of `imitation.rl.train_ppo`, each an option of
+``python -m imitation rl``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from coverage_env.cli import fraction, nonnegative_float, nonnegative_int, positive_float, positive_int
+from coverage_env.seeds import RL_TRAINING, VALIDATION
+
+
+@dataclass
+class RLConfig:
+    """Hyperparameters of `train_ppo`. Each field is an option of ``python -m imitation rl``
+    (``--field-name``, made by `coverage_env.cli.add_dataclass_arguments`): its docstring is the
+    option's help, and its ``metadata`` the option's parsing (``"type"``, ``"choices"``) and older
+    spellings (``"aliases"``). `validation_seeds` is given as ``--validation-first-seed`` and
+    ``--validation-episodes``."""
+
+    num_envs: int = field(default=256, metadata={"type": positive_int})
+    """B: environments (episodes) per iteration; an iteration collects B·T steps."""
+    iterations: int = field(default=1000, metadata={"type": positive_int})
+    """Upper bound on iterations (the budget is whichever of `iterations` and `minutes` ends first)."""
+    minutes: float | None = field(default=None, metadata={"type": positive_float})
+    """Wall-clock budget of the training (without the first validation); None: `iterations` only."""
+    epochs: int = field(default=4, metadata={"type": positive_int})
+    """PPO epochs over each iteration's batch."""
+    minibatch: int = field(default=2048, metadata={"type": positive_int})
+    """Graphs (env steps) per minibatch."""
+    actor_full_batch: bool = False
+    """Step the actor once per epoch on the gradient summed over all minibatches (the critic still
+    steps per minibatch): fewer, less noisy actor steps, for fine-tuning a good policy."""
+    lr: float = field(default=3e-4, metadata={"type": positive_float})
+    """Actor learning rate (Adam), decayed linearly to 0."""
+    critic_lr: float = field(default=1e-3, metadata={"type": positive_float})
+    """Critic learning rate (Adam), decayed linearly to 0."""
+    gamma: float = field(default=1.0, metadata={"type": fraction})
+    """Discount γ of GAE, in (0, 1] (1: the return is the episode's change of J)."""
+    lmbda: float = field(default=0.95, metadata={"type": fraction})
+    """λ of GAE, in [0, 1]."""
+    clip_epsilon: float = field(default=0.2, metadata={"type": positive_float, "aliases": ("--clip",)})
+    """PPO's clipping ε of the probability ratio."""
+    entropy_coef: float = field(default=1e-3, metadata={"type": nonnegative_float, "aliases": ("--entropy",)})
+    """Weight of the entropy bonus (0: none)."""
+    critic_coef: float = field(default=1.0, metadata={"type": nonnegative_float})
+    """Weight of the critic's (L2) value loss."""
+    max_grad_norm: float = field(default=1.0, metadata={"type": positive_float})
+    """Gradient-norm clipping, of the actor and the critic separately."""
+    init_std: float = field(default=0.5, metadata={"type": positive_float})
+    """Initial standard deviation of the Gaussian (in units of v_max)."""
+    reward_mode: str = field(default="delta", metadata={"choices": ("delta", "coverage")})
+    """The env's reward (`CoverageConfig.reward_mode`): "delta", J(p_t) - J(p_{t-1}), whose return
+    with γ = 1 is the final J up to a constant; or "coverage", J(p_t) each step."""
+    credit: str = field(default="team", metadata={"choices": ("team", "robot")})
+    """Credit assignment: "team", every robot gets the team reward and the critic gives one value
+    per environment; or "robot", robot i gets its own Voronoi cell's term of the reward (with
+    "delta", minus the change of its cell's cost) and the critic one value per robot, so GAE runs
+    per robot. Lower variance, but biased (see imitation.rl's doc)."""
+    reward_scale: float = field(default=0.1, metadata={"type": positive_float})
+    """Factor on the rewards the critic and GAE see."""
+    critic_hidden: int = field(default=256, metadata={"type": positive_int})
+    """Width of the critic MLP's two hidden layers."""
+    critic_warmup: int = field(default=0, metadata={"type": nonnegative_int})
+    """First iterations that update the critic only."""
+    bc_coef: float = field(default=0.0, metadata={"type": nonnegative_float})
+    """Weight of ‖m − m_init‖² (mean over robots) to the initial policy's mean at the start."""
+    bc_decay: float = field(default=0.5, metadata={"type": fraction})
+    """Fraction of the budget over which `bc_coef` decays linearly to 0, in (0, 1]."""
+    first_seed: int = field(default=RL_TRAINING.first, metadata={"type": nonnegative_int})
+    """Training episodes use seeds first_seed, first_seed + 1, ... (B per iteration)."""
+    validation_seeds: tuple[int, int] = (VALIDATION.first, 256)
+    """(first seed, count) of the fixed validation set for selection and the learning curve."""
+    eval_every: int = field(default=5, metadata={"type": positive_int})
+    """Iterations between two validations (the last iteration is validated too)."""
+    state_every: int = field(default=1, metadata={"type": positive_int})
+    """Iterations between two writes of the state file (the last iteration's is written too)."""
+    seed: int = field(default=0, metadata={"type": nonnegative_int})
+    """torch's seed (sampling, minibatch order, the critic's and a new GNN's initial weights)."""
+    threads: int | None = field(default=None, metadata={"type": positive_int})
+    """torch CPU threads (None: torch's default)."""
+
+    def __post_init__(self) -> None:
+        positive, finite, fraction = "must be >= 1", "must be a finite number > 0", "must be in (0, 1]"
+        checks = {
+            "num_envs": (self.num_envs >= 1, positive), "iterations": (self.iterations >= 1, positive),
+            "epochs": (self.epochs >= 1, positive), "minibatch": (self.minibatch >= 1, positive),
+            "lr": (0 < self.lr < math.inf, finite), "critic_lr": (0 < self.critic_lr < math.inf, finite),
+            "gamma": (0 < self.gamma <= 1, fraction), "lmbda": (0 <= self.lmbda <= 1, "must be in [0, 1]"),
+            "clip_epsilon": (self.clip_epsilon > 0, "must be > 0"), "init_std": (0 < self.init_std < math.inf, finite),
+            "reward_scale": (0 < self.reward_scale < math.inf, finite),
+            "bc_coef": (0 <= self.bc_coef < math.inf, "must be a finite number >= 0"),
+            "bc_decay": (0 < self.bc_decay <= 1, fraction),
+            "eval_every": (self.eval_every >= 1, positive), "state_every": (self.state_every >= 1, positive),
+            "reward_mode": (self.reward_mode in ("delta", "coverage"), "must be 'delta' or 'coverage'"),
+            "credit": (self.credit in ("team", "robot"), "must be 'team' or 'robot'"),
+            "minutes": (self.minutes is None or 0 < self.minutes < math.inf, "must be None or a finite number > 0"),
+        }
+        for name, (ok, why) in checks.items():
+            if not ok:
+                raise ValueError(f"RLConfig.{name}={getattr(self, name)!r}: {why}")
+        self.validation_seeds = tuple(int(v) for v in self.validation_seeds)
