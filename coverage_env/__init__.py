@@ -14,6 +14,10 @@ It also registers ``coverage_env/CoverageControl-v0``, the large-world task of C
 1.3.1 (1024 x 1024, 32 robots, square sensor, explored maps, communication range 128; see
 `coverage_env.coveragecontrol`), with the same four entry points: its keyword arguments are
 `CoverageConfig.coveragecontrol()`'s fields, and keywords given to ``make`` override them.
+
+``coverage_env/CoverageRL-v0`` is the RL-ready task: the paper config with the reward PPO learns
+from, delta J scaled (`RL_FIELDS`; the default task's per-step J, about -100 to -400, gives a critic
+nothing to learn). Its episode return is ``reward_scale`` times J(p_T) - J(p_0), per robot.
 """
 
 from __future__ import annotations
@@ -32,12 +36,16 @@ __all__ = ["CoverageConfig", "CoverageEnv", "CoverageSim", "Domain", "Oracle", "
 
 ENV_ID = "coverage_env/Coverage-v0"
 COVERAGECONTROL_ID = "coverage_env/CoverageControl-v0"
+RL_ID = "coverage_env/CoverageRL-v0"
+#: The `CoverageConfig` fields of ``coverage_env/CoverageRL-v0``: every robot gets the team's
+#: 0.1 (J(p_t) - J(p_{t-1})), rewards of order 0.1 per step.
+RL_FIELDS = {"reward_mode": "delta", "reward_scale": 0.1}
 
 
 def _register() -> None:
     from coverage_env.coveragecontrol import coveragecontrol_fields
 
-    for env_id, kwargs in ((ENV_ID, None), (COVERAGECONTROL_ID, coveragecontrol_fields())):
+    for env_id, kwargs in ((ENV_ID, None), (COVERAGECONTROL_ID, coveragecontrol_fields()), (RL_ID, RL_FIELDS)):
         if env_id not in gymnasium.registry:
             gymnasium.register(
                 id=env_id,

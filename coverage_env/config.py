@@ -24,7 +24,7 @@ OBS_MODES = ("paper", "dict", "maps")
 SENSORS = ("disk", "square")
 #: Fields added after the paper config (issue 14); `CoverageConfig.to_json` omits them at their defaults.
 LATER_FIELDS = ("comm_radius", "sensor", "sensor_size", "memory", "unknown_importance", "local_map_size",
-                "peak_range", "truncation", "obs_map_size", "start")
+                "peak_range", "truncation", "obs_map_size", "start", "reward_scale")
 STARTS = ("cluster", "uniform")
 
 
@@ -71,7 +71,11 @@ class CoverageConfig:
     """Robots start uniformly in a disk of this radius whose centre is uniform in the domain."""
 
     reward_mode: str = "coverage"
-    """``"coverage"``: reward J(p_t) each step; ``"delta"``: J(p_t) - J(p_{t-1})."""
+    """``"coverage"``: reward J(p_t) each step; ``"delta"``: J(p_t) - J(p_{t-1}) (both times `reward_scale`)."""
+
+    reward_scale: float = 1.0
+    """Factor on every reward (not on J itself where it is reported, e.g. the caption of a frame).
+    ``coverage_env/CoverageRL-v0`` scales delta J with it (`coverage_env.RL_FIELDS`)."""
 
     obs_mode: str = "paper"
     """``"paper"``: Box(3) [p - c, m]; ``"dict"``: those features plus neighbour displacements;
@@ -167,6 +171,8 @@ class CoverageConfig:
             fail("sigma_range", self.sigma_range, "must be (low, high) with 0 < low <= high < inf")
         if self.reward_mode not in REWARD_MODES:
             fail("reward_mode", self.reward_mode, f"must be one of {REWARD_MODES}")
+        if not is_real(self.reward_scale) or not math.isfinite(self.reward_scale) or not self.reward_scale > 0:
+            fail("reward_scale", self.reward_scale, "must be a finite number > 0")
         if self.obs_mode not in OBS_MODES:
             fail("obs_mode", self.obs_mode, f"must be one of {OBS_MODES}")
         if self.edge_scale is not None and (

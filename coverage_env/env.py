@@ -87,7 +87,7 @@ class CoverageEnv(ParallelEnv):
     ## Arguments
     `CoverageEnv(render_mode=None, config=None, **fields)`: `fields` are `CoverageConfig` fields
     (`width`, `length`, `domain`, `resolution`, `n_robots`, `sensing_radius`, `max_speed`,
-    `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `obs_mode`,
+    `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `reward_scale`, `obs_mode`,
     `max_neighbours`, `edge_scale`, `comm_radius`, `sensor`, `sensor_size`, `memory`,
     `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown or
     invalid one raises `ValueError`. With a finite `comm_radius` the graph (infos, dict

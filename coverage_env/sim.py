@@ -332,10 +332,9 @@ class CoverageSim:
 
     # ------------------------------------------------------------- read-outs
     def rewards(self) -> np.ndarray:
-        """(B,) the reward of `config.reward_mode` for the last transition."""
-        if self.config.reward_mode == "delta":
-            return self.reward - self.previous_reward
-        return self.reward.copy()
+        """(B,) the reward of `config.reward_mode` for the last transition, times `config.reward_scale`."""
+        reward = self.reward - self.previous_reward if self.config.reward_mode == "delta" else self.reward
+        return reward * self.config.reward_scale
 
     def features(self) -> np.ndarray:
         """(B, N, 3) float32 node features [p - c(r), m(r)], clipped to `feature_bounds`."""

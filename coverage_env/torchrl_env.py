@@ -2,8 +2,9 @@
 
 Needs the ``[torchrl]`` extra (torchrl, tensordict), imported when this module is imported::
 
+    from coverage_env import RL_FIELDS
     from coverage_env.torchrl_env import CoverageTorchRLEnv
-    env = CoverageTorchRLEnv(num_envs=256, reward_mode="delta")
+    env = CoverageTorchRLEnv(num_envs=256, **RL_FIELDS)   # the task of coverage_env/CoverageRL-v0
     env.set_seed(0)                      # environment b's first episode has seed 0 + b
     rollout = env.rollout(64, policy)    # (256, 64) steps; or torchrl.collectors.Collector (auto-reset)
 
@@ -12,25 +13,29 @@ Needs the ``[torchrl]`` extra (torchrl, tensordict), imported when this module i
 ``set_exploration_type(ExplorationType.RANDOM)``, as `imitation.rl` does.)
 
 One `step` moves all B environments with one `CoverageSim.step` (no per-environment Python loop).
-The layout follows TorchRL's multi-agent convention (as its VMAS and PettingZoo wrappers): one
-group "robots" whose entries have batch shape (B, N):
+The layout follows TorchRL's multi-agent convention (its `VmasEnv`): `n_agents`, `group_map`, one
+group whose entries have batch shape (B, N), named "robot" (``group=`` renames it; "robot" is what
+TorchRL's `PettingZooWrapper` calls the agents robot_0 ... of the PettingZoo env, so switching
+between the two routes changes only the construction), and the done flags at the top level only,
+which TorchRL's multi-agent recipes expand to the group's reward shape themselves (their
+``DoneTransform``):
 
 ======================================  ================  ================================================
 key                                     shape             meaning
 ======================================  ================  ================================================
-("robots", "observation")               (B, N, 3) f32     [p - c(r), m(r)], the paper's input (`CoverageSim.features`)
-("robots", "area_offsets")              (B, N, 2) f32     p - g (`CoverageSim.area_offsets`; `area_offsets=False` leaves it out)
-("robots", "maps")                      (B, N, 5, S, S)   LPAC's map observations (`CoverageSim.map_observations`,
+("robot", "observation")                (B, N, 3) f32     [p - c(r), m(r)], the paper's input (`CoverageSim.features`)
+("robot", "area_offsets")               (B, N, 2) f32     p - g (`CoverageSim.area_offsets`; `area_offsets=False` leaves it out)
+("robot", "maps")                       (B, N, 5, S, S)   LPAC's map observations (`CoverageSim.map_observations`,
                                         f32               S = ``obs_map_size``), only for ``obs_mode="maps"``; bounds
                                                           `CoverageSim.map_bounds`, as the PettingZoo env's "maps" Box
-("robots", "action")                    (B, N, 2) f32     displacement, scaled down to ``max_speed`` by the sim
-("robots", "reward")                    (B, N, 1) f32     the team reward (every robot the same), ``reward_mode``;
+("robot", "action")                     (B, N, 2) f32     displacement, scaled down to ``max_speed`` by the sim
+("robot", "reward")                     (B, N, 1) f32     the team reward (every robot the same), ``reward_mode``;
                                                           with ``robot_rewards=True`` robot i's own term of it:
                                                           -(cost_i(t) - cost_i(t-1)) ("delta") or -cost_i(t)
-                                                          ("coverage"), cost_i = `CellMoments.cost` of its cell
-("robots", "done"/"terminated"/         (B, N, 1) bool    per robot; robots never fail, so terminated is False
-"truncated")                                              and truncated = done = the episode reached ``max_cycles``
-"done"/"terminated"/"truncated"         (B, 1) bool       the same per environment (what collectors reset on)
+                                                          ("coverage"), cost_i = `CellMoments.cost` of its cell;
+                                                          times ``reward_scale``
+"done"/"terminated"/"truncated"         (B, 1) bool       robots never fail, so terminated is False and truncated =
+                                                          done = the episode reached ``max_cycles``
 "adjacency"                             (B, N, N) bool    Voronoi (Delaunay) neighbours, the GNN's graph
 "positions"                             (B, N, 2) f64     robot positions (the GNN's edge weights C‖pᵢ − pⱼ‖)
 "state"                                 (B, 5N+2+4K)      global state for a centralized critic (float32): positions
@@ -41,13 +46,15 @@ key                                     shape             meaning
 "coverage"                              (B, 1) f64        the coverage J at the current positions
 ======================================  ================  ================================================
 
-Resetting: `reset()` resets every environment; a tensordict with ``"_reset"`` (B, 1) (or
-``("robots", "_reset")`` (B, N, 1), any robot) resets those environments only, which is what
-TorchRL's collectors do when an episode ends (auto-reset). Seeding: `set_seed(s)` makes the next
+Resetting: `reset()` resets every environment; a tensordict with ``"_reset"`` (B, 1) resets those
+environments only, which is what TorchRL's collectors do when an episode ends (auto-reset). Seeding: `set_seed(s)` makes the next
 reset of environment b start the episode of seed s + b (`CoverageSim.reset`'s per-environment seed,
 so the episode is the one `CoverageEnv.reset(seed=s + b)` and `benchmarks.evaluate` give, whatever
 B is); later resets of b keep drawing from b's own generator. `reset_with_seeds(seeds)` starts the
 episodes of given seeds (a fixed validation set).
+
+Rendering: ``render(mode="rgb_array", env_index=b)`` draws environment b as `CoverageEnv.render`
+does (`coverage_env.rendering`, the ``[render]`` extra); ``mode="human"`` shows it in a window.
 """
 
 from __future__ import annotations
@@ -57,6 +64,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coverage_env.config import CoverageConfig
+from coverage_env.env import TRAIL_LENGTH, CoverageEnv
 from coverage_env.extras import require
 from coverage_env.sim import CoverageSim
 
@@ -69,36 +77,44 @@ from torchrl.envs import EnvBase  # noqa: E402
 
 __all__ = ["GROUP", "CoverageTorchRLEnv", "STATE_J_SCALE"]
 
-#: The name of the agent group (TorchRL's multi-agent convention).
-GROUP = "robots"
+#: The default name of the agent group: TorchRL's `PettingZooWrapper` groups agents "robot_<i>" as "robot".
+GROUP = "robot"
 #: J is divided by this in "state" (J of the paper config is about -50 .. -400).
 STATE_J_SCALE = 100.0
 
 
 class CoverageTorchRLEnv(EnvBase):
     """B coverage environments of one `CoverageConfig` as a batched TorchRL env (see the module doc);
-    a config with ``obs_mode="maps"`` adds ("robots", "maps").
+    a config with ``obs_mode="maps"`` adds (group, "maps").
 
     Args:
         config: the env config (default the paper's); `fields` replace its fields (e.g. ``reward_mode``).
         num_envs: B.
-        area_offsets: also return ("robots", "area_offsets") (costs about a third of a step at B = 256).
-        robot_rewards: make ("robots", "reward") each robot's own term of the team reward instead of
+        area_offsets: also return (group, "area_offsets") (costs about a third of a step at B = 256).
+        robot_rewards: make (group, "reward") each robot's own term of the team reward instead of
             the team reward itself: J = -Σ_i cost_i, cost_i = ∫_{V_i} ||p_i - q||² φ(q) dq the cost
             of robot i's Voronoi cell (`CellMoments.cost`), and robot i is rewarded -cost_i(t)
             ("coverage") or -(cost_i(t) - cost_i(t-1)) ("delta", the previous costs kept per
-            environment since its reset). Summed over the robots, the team reward (up to float
-            rounding).
+            environment since its reset), times ``reward_scale``. Summed over the robots, the team
+            reward (up to float rounding).
+        group: the name of the agent group in every tensordict (TorchRL's VMAS recipes use "agents").
         device: torch device of the tensors (the sim runs on the CPU in numpy).
     """
 
     def __init__(self, config: CoverageConfig | None = None, num_envs: int = 1, area_offsets: bool = True,
-                 robot_rewards: bool = False, device: Any = "cpu", **fields: Any) -> None:
+                 robot_rewards: bool = False, group: str = GROUP, device: Any = "cpu", **fields: Any) -> None:
+        if not isinstance(group, str) or not group or group in _TOP_LEVEL_KEYS:
+            raise ValueError(f"group={group!r}: must be a non-empty string other than {sorted(_TOP_LEVEL_KEYS)}")
         sim = CoverageSim(config, n_envs=num_envs, **fields)  # builds and checks the config and B
         super().__init__(device=device, batch_size=torch.Size([sim.n_envs]), allow_done_after_reset=False)
         self.sim, self.config = sim, sim.config
         self.num_envs = sim.n_envs
         self.n_robots = sim.config.n_robots
+        self.group = group
+        #: TorchRL's multi-agent convention: group name -> agent names (those of the PettingZoo env).
+        self.group_map = {group: [f"robot_{i}" for i in range(self.n_robots)]}
+        self._renderer = None
+        self._trails: np.ndarray | None = None  # (B, TRAIL_LENGTH, N, 2) ring of positions, from the first render
         self.with_area_offsets = bool(area_offsets)
         self.robot_rewards = bool(robot_rewards)
         self._costs = np.zeros((self.num_envs, self.n_robots))  # robot_rewards: the last reset's or step's cell costs
@@ -109,6 +125,11 @@ class CoverageTorchRLEnv(EnvBase):
         self._make_specs()
 
     # ------------------------------------------------------------------ specs
+    @property
+    def n_agents(self) -> int:
+        """The number of robots N (TorchRL's name for it)."""
+        return self.n_robots
+
     @property
     def state_size(self) -> int:
         return 5 * self.n_robots + 2 + 4 * self.sim.means.shape[1]
@@ -129,7 +150,7 @@ class CoverageTorchRLEnv(EnvBase):
             robots["maps"] = Bounded(low, high, shape=low.shape, dtype=torch.float32, device=dev)
         self.observation_spec = Composite(
             {
-                GROUP: Composite(robots, shape=(b, n), device=dev),
+                self.group: Composite(robots, shape=(b, n), device=dev),
                 "adjacency": Categorical(2, shape=(b, n, n), dtype=torch.bool, device=dev),
                 "positions": Unbounded(shape=(b, n, 2), dtype=torch.float64, device=dev),
                 "state": Unbounded(shape=(b, self.state_size), dtype=torch.float32, device=dev),
@@ -139,22 +160,17 @@ class CoverageTorchRLEnv(EnvBase):
         )
         speed = float(self.config.max_speed)
         self.action_spec = Composite(
-            {GROUP: Composite({"action": Bounded(-speed, speed, shape=(b, n, 2), dtype=torch.float32, device=dev)},
+            {self.group: Composite({"action": Bounded(-speed, speed, shape=(b, n, 2), dtype=torch.float32, device=dev)},
                               shape=(b, n), device=dev)},
             shape=(b,), device=dev,
         )
         self.reward_spec = Composite(
-            {GROUP: Composite({"reward": Unbounded(shape=(b, n, 1), dtype=torch.float32, device=dev)},
+            {self.group: Composite({"reward": Unbounded(shape=(b, n, 1), dtype=torch.float32, device=dev)},
                               shape=(b, n), device=dev)},
             shape=(b,), device=dev,
         )
-        flags = ("done", "terminated", "truncated")
         self.done_spec = Composite(
-            {
-                **{key: Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev) for key in flags},
-                GROUP: Composite({key: Categorical(2, shape=(b, n, 1), dtype=torch.bool, device=dev) for key in flags},
-                                 shape=(b, n), device=dev),
-            },
+            {key: Categorical(2, shape=(b, 1), dtype=torch.bool, device=dev) for key in ("done", "terminated", "truncated")},
             shape=(b,), device=dev,
         )
 
@@ -175,8 +191,8 @@ class CoverageTorchRLEnv(EnvBase):
 
     # --------------------------------------------------------------- episodes
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        mask = self._reset_mask(tensordict)
-        indices = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        flags = None if tensordict is None else tensordict.get("_reset", None)
+        indices = np.arange(self.num_envs) if flags is None else np.flatnonzero(flags.reshape(-1).cpu().numpy())
         if len(indices):
             seeds = [self._next_seeds[i] for i in indices]
             self.sim.reset(seeds=seeds, env_indices=indices)
@@ -184,26 +200,17 @@ class CoverageTorchRLEnv(EnvBase):
                 self._next_seeds[i] = None
             if self.robot_rewards:
                 self._costs[indices] = self.sim.moments.cost[indices]
+            if self._trails is not None:
+                self._trails[indices] = self.sim.positions[indices, None]
         return self._observation(np.zeros(self.num_envs, dtype=bool))
 
-    def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray | None:
-        """(B,) bool: the environments that ``"_reset"`` or ``("robots", "_reset")`` (any robot)
-        name in `tensordict`; None (every environment) without either key."""
-        if tensordict is None:
-            return None
-        mask = None
-        for key in ("_reset", (GROUP, "_reset")):
-            flags = tensordict.get(key, None)
-            if flags is not None:
-                part = flags.reshape(self.num_envs, -1).any(-1).cpu().numpy()
-                mask = part if mask is None else mask | part
-        return mask
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get((GROUP, "action"))
+        action = tensordict.get((self.group, "action"))
         rewards = self.sim.step(action.detach().cpu().numpy())  # validates (finite, shape) and clips the speed
         if self.robot_rewards:
             rewards = self._robot_rewards()
+        if self._trails is not None:
+            self._trails[np.arange(self.num_envs), self.sim.steps % TRAIL_LENGTH] = self.sim.positions
         return self._observation(self.sim.truncated(), rewards.astype(np.float32))
 
     def _robot_rewards(self) -> np.ndarray:
@@ -212,7 +219,7 @@ class CoverageTorchRLEnv(EnvBase):
         cost = self.sim.moments.cost
         rewards = self._costs - cost if self.config.reward_mode == "delta" else -cost
         self._costs = cost.copy()
-        return rewards
+        return rewards * self.config.reward_scale
 
     def _observation(self, done: np.ndarray, rewards: np.ndarray | None = None) -> TensorDictBase:
         """The tensordict of the sim's current state: `done` (B,) bool is the episode-end flag,
@@ -221,15 +228,11 @@ class CoverageTorchRLEnv(EnvBase):
         writes into them later)."""
         b, n, sim = self.num_envs, self.n_robots, self.sim
         features = sim.features()
-        done_robots = np.repeat(done, n).reshape(b, n, 1)
         group = {"observation": torch.from_numpy(features)}
         if self.with_area_offsets:
             group["area_offsets"] = torch.from_numpy(sim.area_offsets())
         if self.with_maps:
             group["maps"] = torch.from_numpy(sim.map_observations())
-        group["done"] = torch.from_numpy(done_robots)
-        group["terminated"] = torch.zeros(b, n, 1, dtype=torch.bool)
-        group["truncated"] = torch.from_numpy(done_robots.copy())
         if rewards is not None:
             per_robot = rewards if rewards.ndim == 2 else np.repeat(rewards, n)
             group["reward"] = torch.from_numpy(per_robot.reshape(b, n, 1))
@@ -242,7 +245,7 @@ class CoverageTorchRLEnv(EnvBase):
         done = done.reshape(b, 1)
         out = TensorDict(
             {
-                GROUP: TensorDict(group, batch_size=(b, n)),
+                self.group: TensorDict(group, batch_size=(b, n)),
                 "adjacency": torch.from_numpy(sim.moments.adjacency.copy()),
                 "positions": torch.from_numpy(sim.positions.copy()),
                 "state": torch.from_numpy(state),
@@ -255,6 +258,43 @@ class CoverageTorchRLEnv(EnvBase):
         )
         return out.to(self.device) if self.device is not None and self.device != torch.device("cpu") else out
 
+    # ------------------------------------------------------------ rendering
+    def render(self, mode: str = "rgb_array", env_index: int = 0, agent_index_focus: int | None = None) -> np.ndarray | None:
+        """Draw environment `env_index` as `CoverageEnv.render` does: an (H, W, 3) uint8 frame for
+        "rgb_array", a pygame window for "human" (None). The trails start at the first call (or at
+        the episode's start, if later). `agent_index_focus` is VmasEnv's: only None, the whole
+        domain, is drawn."""
+        from coverage_env.rendering import RENDER_MODES, Renderer
+
+        if mode not in RENDER_MODES:
+            raise ValueError(f"render(mode={mode!r}): must be one of {RENDER_MODES}")
+        if isinstance(env_index, bool) or not isinstance(env_index, (int, np.integer)) or not 0 <= env_index < self.num_envs:
+            raise ValueError(f"render(env_index={env_index!r}): must be an integer in [0, {self.num_envs})")
+        if agent_index_focus is not None:
+            raise ValueError(f"render(agent_index_focus={agent_index_focus!r}): only None (the whole domain) is drawn")
+        if self._renderer is None or self._renderer.mode != mode:
+            self._close_renderer()
+            self._renderer = Renderer(mode, fps=CoverageEnv.metadata["render_fps"])
+        if self._trails is None:
+            self._trails = np.repeat(self.sim.positions[:, None], TRAIL_LENGTH, axis=1)
+        return self._renderer.render(_RenderedEnv(self, int(env_index)))
+
+    def close(self, **kwargs: Any) -> None:
+        """Close the "human" window, if `render` opened one, and the env (`EnvBase.close`)."""
+        self._close_renderer()
+        super().close(**kwargs)
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def _trail(self, env_index: int) -> np.ndarray:
+        """(K, N, 2) the positions of environment `env_index` since the trails began, oldest first."""
+        step = int(self.sim.steps[env_index])
+        count = min(step + 1, TRAIL_LENGTH)
+        return self._trails[env_index, np.arange(step - count + 1, step + 1) % TRAIL_LENGTH]
+
     # -------------------------------------------------------------- helpers
     @property
     def max_speed(self) -> float:
@@ -262,3 +302,32 @@ class CoverageTorchRLEnv(EnvBase):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(num_envs={self.num_envs}, n_robots={self.n_robots}, reward_mode={self.config.reward_mode!r})"
+
+
+_TOP_LEVEL_KEYS = {"adjacency", "positions", "state", "coverage", "done", "terminated", "truncated", "_reset"}
+
+
+class _RenderedEnv:
+    """Environment `env_index` of a `CoverageTorchRLEnv`, read by `Renderer` as it reads a `CoverageEnv`
+    (whose sim holds one environment)."""
+
+    metadata = CoverageEnv.metadata
+
+    def __init__(self, env: CoverageTorchRLEnv, env_index: int) -> None:
+        sim, i = env.sim, env_index
+        self.sim = _OneEnvironment(sim.domain, sim.density[i:i + 1], sim.steps[i:i + 1])
+        self.config = env.config
+        self.positions = sim.positions[i].copy()
+        self.trails = env._trail(i)
+        self.coverage_reward = float(sim.reward[i])
+        self._peaks_covered = float(sim.peaks_covered()[i])
+
+    def peaks_covered(self) -> float:
+        return self._peaks_covered
+
+
+class _OneEnvironment:
+    """What `Renderer` reads of a sim: its domain and environment 0's density and step count."""
+
+    def __init__(self, domain: Any, density: np.ndarray, steps: np.ndarray) -> None:
+        self.domain, self.density, self.steps = domain, density, steps

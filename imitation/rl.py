@@ -86,7 +86,8 @@ from policies.gnn import CoverageGNN, GNNPolicy, shift_operator
 
 __all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "speed_limited"]
 
-GROUP = "robots"
+#: The agent group of the env `train_ppo` builds (`CoverageTorchRLEnv`'s ``group``).
+GROUP = "robot"
 
 
 @dataclass
@@ -313,7 +314,7 @@ def train_ppo(
     torch.manual_seed(config.seed)
     env_config = env_config.replace(reward_mode=config.reward_mode)
     env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
-                             robot_rewards=config.credit == "robot")
+                             robot_rewards=config.credit == "robot", group=GROUP)
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)
@@ -446,8 +447,11 @@ def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, ga
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         data = env.rollout(horizon, actor, tensordict=env.reset_with_seeds(seeds), auto_reset=False,
                            break_when_any_done=False)
-        for key in (("next", GROUP, "terminated"), ("next", "terminated")):
-            data.set(key, data.get(key[:-1] + ("done",)).clone())
+        done = data.get(("next", "done"))  # per environment; GAE reads the flags per robot
+        per_robot = done.unsqueeze(-1).expand(data.get_item_shape(("next", GROUP, "reward")))
+        data.set(("next", "terminated"), done.clone())
+        for key in ("done", "terminated"):
+            data.set(("next", GROUP, key), per_robot.clone())
         data.set(("next", GROUP, "reward"), data.get(("next", GROUP, "reward")) * reward_scale)
         gae(data)
         if initial_net is not None:

@@ -1,5 +1,6 @@
-"""The batched TorchRL env (`coverage_env.torchrl_env`): specs, bit-for-bit agreement with single
-envs, map observations, partial reset, seeding, auto-reset in a collector, and per-robot rewards."""
+"""The batched TorchRL env (`coverage_env.torchrl_env`): specs and TorchRL's multi-agent layout,
+bit-for-bit agreement with single envs, map observations, partial reset, seeding, auto-reset in a
+collector, per-robot and scaled rewards, rendering."""
 
 from __future__ import annotations
 
@@ -32,8 +33,8 @@ def test_check_env_specs_and_layout():
     assert td["positions"].shape == (3, n, 2) and td["state"].shape == (3, env.state_size)
     assert env.full_action_spec[GROUP, "action"].shape == (3, n, 2)
     assert env.full_reward_spec[GROUP, "reward"].shape == (3, n, 1)
-    assert set(env.done_keys) == {"done", "terminated", "truncated", (GROUP, "done"), (GROUP, "terminated"),
-                                  (GROUP, "truncated")}
+    assert set(env.done_keys) == {"done", "terminated", "truncated"}  # VmasEnv's: top level only
+    assert GROUP == "robot" and env.n_agents == n and env.group_map == {"robot": [f"robot_{i}" for i in range(n)]}
     assert td[GROUP].get("maps", None) is None
     check_env_specs(CoverageTorchRLEnv(CONFIG, num_envs=2, area_offsets=False), seed=1)
 
@@ -64,8 +65,7 @@ def test_batched_rollout_equals_single_sims_bit_for_bit():
             reward = sim.step(actions[i][None].astype(np.float64))
             assert torch.equal(out[GROUP, "reward"][i], torch.full((CONFIG.n_robots, 1), np.float32(reward[0])))
             assert out["done"][i, 0].item() == bool(sim.truncated()[0]) == (t == CONFIG.max_cycles - 1)
-            assert out[GROUP, "done"][i].all().item() == out["done"][i, 0].item()
-            assert not out["terminated"][i].any() and not out[GROUP, "terminated"][i].any()
+            assert not out["terminated"][i].any()
         observations, rewards, _, _, _ = pz.step(dict(zip(pz.possible_agents, actions[2])))
         assert np.float32(rewards["robot_0"]) == out[GROUP, "reward"][2, 0, 0].item()
         td = out.clone()
@@ -162,11 +162,6 @@ def test_partial_reset_only_touches_masked_envs():
     reference.reset(seeds=[8])
     reference.reset()
     assert np.array_equal(fresh["positions"][1].numpy(), reference.positions[0])
-    # the group-level reset key (any robot) works too
-    group_mask = torch.zeros(3, CONFIG.n_robots, 1, dtype=torch.bool)
-    group_mask[2, 4] = True
-    env.reset(fresh.clone().set((GROUP, "_reset"), group_mask))
-    assert env.sim.steps.tolist() == [2, 0, 0]
 
 
 def test_collector_auto_resets_finished_episodes():
@@ -233,3 +228,61 @@ def test_robot_rewards_are_each_cells_term_and_sum_to_the_team_reward(reward_mod
         np.testing.assert_allclose(expected.sum(-1), team.sim.rewards(), rtol=0, atol=1e-9)
         previous = cost.copy()
         td, td_team = out.clone(), out_team.clone()
+
+
+def test_group_argument_names_every_group_entry():
+    env = CoverageTorchRLEnv(CONFIG, num_envs=2, group="agents")
+    check_env_specs(env, seed=0)
+    assert env.group_map == {"agents": [f"robot_{i}" for i in range(CONFIG.n_robots)]}
+    assert env.action_key == ("agents", "action") and env.reward_key == ("agents", "reward")
+    assert set(env.observation_spec.keys()) == {"agents", "adjacency", "positions", "state", "coverage"}
+    for bad in ("", "done", "state", 3):
+        with pytest.raises(ValueError, match="group="):
+            CoverageTorchRLEnv(CONFIG, num_envs=1, group=bad)
+
+
+def test_reward_scale_scales_team_and_robot_rewards():
+    """``reward_scale`` multiplies the reward of both reward forms, and leaves J ("coverage") alone."""
+    actions = torch.from_numpy(np.random.default_rng(3).uniform(-1, 1, (2, CONFIG.n_robots, 2)).astype(np.float32))
+    outs = {}
+    for scale in (1.0, 0.1):
+        for robot_rewards in (False, True):
+            env = CoverageTorchRLEnv(CONFIG, num_envs=2, robot_rewards=robot_rewards, reward_scale=scale)
+            env.set_seed(5)
+            td = env.reset()
+            td[GROUP, "action"] = actions
+            outs[scale, robot_rewards] = env.step(td)["next"]
+    for robot_rewards in (False, True):
+        unscaled, scaled = outs[1.0, robot_rewards], outs[0.1, robot_rewards]
+        assert torch.equal(unscaled["coverage"], scaled["coverage"])
+        np.testing.assert_allclose(scaled[GROUP, "reward"].numpy(), 0.1 * unscaled[GROUP, "reward"].numpy(), rtol=1e-6)
+        assert not torch.equal(scaled[GROUP, "reward"], unscaled[GROUP, "reward"])
+
+
+def test_render_draws_the_chosen_environment_like_the_pettingzoo_env(monkeypatch):
+    """``render(mode="rgb_array", env_index=b)`` is the frame `CoverageEnv.render` draws of the same
+    episode, trail included; bad arguments are refused."""
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = CoverageTorchRLEnv(CONFIG, num_envs=3)
+    env.set_seed(20)
+    td = env.reset()
+    first = env.render(mode="rgb_array", env_index=1)  # the trails begin here, at the episode's start
+    pz = CoverageEnv(render_mode="rgb_array", config=CONFIG)
+    pz.reset(seed=21)
+    assert np.array_equal(first, pz.render())
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        actions = rng.uniform(-1, 1, (3, CONFIG.n_robots, 2)).astype(np.float32)
+        td[GROUP, "action"] = torch.from_numpy(actions)
+        td = env.step_mdp(env.step(td))
+        pz.step(dict(zip(pz.possible_agents, actions[1])))
+        frame = env.render(mode="rgb_array", env_index=1, agent_index_focus=None)  # VmasEnv's call
+        assert frame.shape == first.shape and frame.dtype == np.uint8
+        assert np.array_equal(frame, pz.render())
+    assert not np.array_equal(env.render(env_index=0), frame)
+    for kwargs, match in (({"mode": "ansi"}, "mode="), ({"env_index": 3}, "env_index="),
+                          ({"env_index": True}, "env_index="), ({"agent_index_focus": 0}, "agent_index_focus=")):
+        with pytest.raises(ValueError, match=match):
+            env.render(**kwargs)
+    env.close()
