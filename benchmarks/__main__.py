@@ -31,6 +31,8 @@ COMMANDS = {
     "exp4": ("benchmarks.experiments", "Experiment 4: GNNs trained with N in {5,10,20,30}, tested on each (heatmap)"),
     "qualitative": ("benchmarks.experiments", "trajectory figures (paper Fig. 7) and episode GIFs"),
     "all": ("benchmarks.experiments", "every paper experiment (exp1-4, qualitative), sharing models"),
+    "marl": ("benchmarks.marl", "TorchRL's sota MAPPO recipe on coverage_env/CoverageRL-v0 for a time budget, "
+             "evaluation return vs Lloyd's"),
     "coveragecontrol": ("benchmarks.coveragecontrol",
                         "controllers (CVT baselines, learned GNNs) on coverage_env/CoverageControl-v0's saved "
                         "test set, normalized cost; transfer cases"),

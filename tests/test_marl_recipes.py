@@ -15,17 +15,14 @@ import coverage_env
 
 pytest.importorskip("torchrl")
 import torch  # noqa: E402
-from tensordict import unravel_key  # noqa: E402
-from tensordict.nn import NormalParamExtractor, TensorDictModule  # noqa: E402
-from torch import nn  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer  # noqa: E402
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement  # noqa: E402
-from torchrl.envs import RewardSum, Transform, TransformedEnv  # noqa: E402
+from torchrl.envs import RewardSum, TransformedEnv  # noqa: E402
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type  # noqa: E402
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal, ValueOperator  # noqa: E402
 from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
+from benchmarks.marl import done_transform, recipe_modules  # noqa: E402
 from coverage_env.torchrl_env import CoverageTorchRLEnv  # noqa: E402
 
 FIELDS = dict(coverage_env.RL_FIELDS, n_robots=4, max_cycles=8)
@@ -46,30 +43,6 @@ def _vmas_like_env(num_envs: int, seed: int) -> CoverageTorchRLEnv:
     env = CoverageTorchRLEnv(num_envs=num_envs, group="agents", **FIELDS)
     env.set_seed(seed)
     return env
-
-
-def _actor_critic(env, centralised: bool, value_key="state_value"):
-    """The recipes' shared-parameter MLP actor (TanhNormal in the action bounds) and MLP critic
-    (writing `value_key`: the sota recipe's ValueOperator default, the tutorial's group entry)."""
-    spec = env.full_action_spec_unbatched[env.action_key]
-    n_obs = env.observation_spec["agents", "observation"].shape[-1]
-    actor_net = nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=n_obs, n_agent_outputs=2 * spec.shape[-1], n_agents=env.n_agents,
-                      centralised=False, share_params=True, depth=2, num_cells=32, activation_class=nn.Tanh),
-        NormalParamExtractor(),
-    )
-    policy = ProbabilisticActor(
-        TensorDictModule(actor_net, in_keys=[("agents", "observation")], out_keys=[("agents", "loc"), ("agents", "scale")]),
-        spec=env.full_action_spec_unbatched, in_keys=[("agents", "loc"), ("agents", "scale")], out_keys=[env.action_key],
-        distribution_class=TanhNormal, distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
-        return_log_prob=True,
-    )
-    critic = ValueOperator(
-        MultiAgentMLP(n_agent_inputs=n_obs, n_agent_outputs=1, n_agents=env.n_agents, centralised=centralised,
-                      share_params=True, depth=2, num_cells=32, activation_class=nn.Tanh),
-        in_keys=[("agents", "observation")], out_keys=[value_key],
-    )
-    return policy, critic
 
 
 def _train(collector, loss_module, expand_done, epochs: int = 2, minibatch: int = 16) -> list[float]:
@@ -106,11 +79,11 @@ def test_torchrl_multiagent_ppo_tutorial_loop():
     check_env_specs(env)
     assert env.done_keys == ["done", "terminated", "truncated"] and env.reward_keys == [("agents", "reward")]
     torch.manual_seed(0)
-    policy, critic = _actor_critic(env, centralised=True, value_key=("agents", "state_value"))
+    policy, critic = recipe_modules(env, centralised=True, cells=32)
     loss_module = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=0.2, entropy_coeff=1e-4,
                               normalize_advantage=False)
-    loss_module.set_keys(reward=env.reward_key, action=env.action_key, value=("agents", "state_value"),
-                         done=("agents", "done"), terminated=("agents", "terminated"))
+    loss_module.set_keys(reward=env.reward_key, action=env.action_key, done=("agents", "done"),
+                         terminated=("agents", "terminated"))
     loss_module.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.9)
     collector = Collector(env, policy, frames_per_batch=FRAMES, total_frames=2 * FRAMES)
     episode_rewards = []
@@ -127,22 +100,6 @@ def test_torchrl_multiagent_ppo_tutorial_loop():
     assert len(episode_rewards) == 2 and np.all(np.isfinite(episode_rewards))
 
 
-class _DoneTransform(Transform):
-    """The sota recipe's postproc (``utils.utils.DoneTransform``): every done key of the env written
-    again beside the reward, expanded to the reward's shape."""
-
-    def __init__(self, reward_key, done_keys):
-        super().__init__()
-        self.reward_key, self.done_keys = unravel_key(reward_key), done_keys
-
-    def forward(self, tensordict):
-        shape = tensordict.get(("next", self.reward_key)).shape
-        for done_key in self.done_keys:
-            name = self.reward_key[:-1] + (unravel_key(done_key)[-1] if isinstance(done_key, tuple) else done_key,)
-            tensordict.set(("next", *name), tensordict.get(("next", done_key)).unsqueeze(-1).expand(shape))
-        return tensordict
-
-
 @pytest.mark.parametrize("centralised", [True, False], ids=["mappo", "ippo"])
 def test_sota_mappo_ippo_recipe_path(centralised):
     """``sota-implementations/multiagent/mappo_ippo.py``'s path: Collector with DoneTransform(env.reward_key,
@@ -153,9 +110,9 @@ def test_sota_mappo_ippo_recipe_path(centralised):
     pytest.importorskip("pygame")
     env_test = _vmas_like_env(2, seed=0)
     torch.manual_seed(0)
-    policy, critic = _actor_critic(env, centralised=centralised)
+    policy, critic = recipe_modules(env, centralised=centralised, cells=32)  # the benchmark's, python -m benchmarks marl
     collector = Collector(env, policy, frames_per_batch=FRAMES, total_frames=2 * FRAMES,
-                          postproc=_DoneTransform(reward_key=env.reward_key, done_keys=env.done_keys))
+                          postproc=done_transform(env.reward_key, env.done_keys))
     loss_module = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=0.2, entropy_coeff=0,
                               normalize_advantage=False)
     loss_module.set_keys(reward=env.reward_key, action=env.action_key, done=("agents", "done"),
@@ -253,3 +210,17 @@ def test_benchmarl_task_refuses_what_it_cannot_build():
         task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")
     with pytest.raises(ValueError, match="continuous actions only"):
         CoverageTask.COVERAGE.get_task(config={}).get_env_fun(num_envs=2, continuous_actions=False, seed=0, device="cpu")
+
+
+def test_docs_quote_the_marl_results_file():
+    """docs/marl.md's MAPPO figures are those of results/marl/results.json."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    results = json.loads((root / "results/marl/results.json").read_text())
+    text = (root / "docs/marl.md").read_text()
+    assert f"**{results['lloyd_return']:.3f}**" in text
+    for entry in results["evaluations"]:
+        assert f"| {entry['seconds']:.1f} s | {entry['frames']:,} | {entry['return']:.3f} |" in text
+    assert results["beats_lloyd"] and results["settings"]["seconds"] == 300 and results["settings"]["threads"] == 2
