@@ -47,8 +47,9 @@ key                                     shape             meaning
 ======================================  ================  ================================================
 
 Resetting: `reset()` resets every environment; a tensordict with ``"_reset"`` (B, 1) resets those
-environments only, which is what TorchRL's collectors do when an episode ends (auto-reset). Seeding: `set_seed(s)` makes the next
-reset of environment b start the episode of seed s + b (`CoverageSim.reset`'s per-environment seed,
+environments only, which is what TorchRL's collectors do when an episode ends (auto-reset).
+Seeding: `set_seed(s)` makes the next reset of environment b start the episode of seed s + b
+(`CoverageSim.reset`'s per-environment seed,
 so the episode is the one `CoverageEnv.reset(seed=s + b)` and `benchmarks.evaluate` give, whatever
 B is); later resets of b keep drawing from b's own generator. `reset_with_seeds(seeds)` starts the
 episodes of given seeds (a fixed validation set).

@@ -170,6 +170,14 @@ def test_registered_rl_task_has_the_scaled_delta_reward():
     assert rewards["robot_0"] == pytest.approx(0.1 * (env.coverage_reward - j0), rel=1e-12)
 
 
+@pytest.mark.parametrize("bad", [0.0, -0.1, float("inf"), float("nan"), "0.1"])
+def test_reward_scale_must_be_a_finite_positive_number(bad):
+    from coverage_env.config import CoverageConfig
+
+    with pytest.raises(ValueError, match="reward_scale"):
+        CoverageConfig(reward_scale=bad)
+
+
 # ----------------------------------------------------------------------------------- BenchMARL
 def test_benchmarl_mappo_runs_on_the_coverage_task(tmp_path):
     """BenchMARL's MAPPO experiment on `CoverageTask.COVERAGE_RL` (MLP actor, MLP critic on the env's
