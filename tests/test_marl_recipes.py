@@ -232,3 +232,24 @@ def test_docs_quote_the_marl_results_file():
     for entry in results["evaluations"]:
         assert f"| {entry['seconds']:.1f} s | {entry['frames']:,} | {entry['return']:.3f} |" in text
     assert results["beats_lloyd"] and results["settings"]["seconds"] == 300 and results["settings"]["threads"] == 2
+
+
+def test_benchmarks_marl_command_writes_its_results(tmp_path, capsys):
+    """``python -m benchmarks marl`` in miniature: one batch, evaluations before and after it, and
+    Lloyd's return on the same episodes, in OUT/results.json; a minibatch larger than a batch is
+    refused before any work."""
+    import json
+
+    from benchmarks.__main__ import main
+
+    out = tmp_path / "marl"
+    common = ["marl", "--num-envs", "2", "--eval-episodes", "2", "--cells", "8", "--threads", "1", "--out", str(out)]
+    with pytest.raises(SystemExit) as refusal:
+        main(common + ["--minibatch", "129"])
+    assert refusal.value.code == 1 and "--minibatch 129" in capsys.readouterr().err and not out.exists()
+    main(common + ["--seconds", "0.01", "--minibatch", "64", "--eval-every", "1"])
+    results = json.loads((out / "results.json").read_text())
+    assert results["task"] == coverage_env.RL_ID and results["frames_per_batch"] == 2 * 64
+    assert [entry["frames"] for entry in results["evaluations"]] == [0, 128]
+    assert results["best_return"] == max(entry["return"] for entry in results["evaluations"])
+    assert results["beats_lloyd"] == (results["best_return"] > results["lloyd_return"])
