@@ -13,8 +13,8 @@ from torch import nn
 from imitation.rl.config import RLConfig
 from policies.gnn import CoverageGNN, shift_operator
 
-#: The TorchRL env's group of the robots' keys.
-GROUP = "robots"
+#: The agent group of the env `train_ppo` builds (`CoverageTorchRLEnv`'s ``group``).
+GROUP = "robot"
 
 
 def speed_limited(mu: torch.Tensor, max_speed: float) -> torch.Tensor:

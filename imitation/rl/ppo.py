@@ -150,9 +150,9 @@ def train_ppo(
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     edge_scale = relative_edge_scale(model.config.edge_scale, edge_radius, env_config)
-    env_config = env_config.replace(reward_mode=config.reward_mode)
+    env_config = env_config.replace(reward_mode=config.reward_mode, reward_scale=1.0)  # RLConfig.reward_scale scales
     env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
-                             robot_rewards=config.credit == "robot")
+                             robot_rewards=config.credit == "robot", group=GROUP)
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)
@@ -287,8 +287,11 @@ def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, ga
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         data = env.rollout(horizon, actor, tensordict=env.reset_with_seeds(seeds), auto_reset=False,
                            break_when_any_done=False)
-        for key in (("next", GROUP, "terminated"), ("next", "terminated")):
-            data.set(key, data.get(key[:-1] + ("done",)).clone())
+        done = data.get(("next", "done"))  # per environment; GAE reads the flags per robot
+        per_robot = done.unsqueeze(-1).expand(data.get_item_shape(("next", GROUP, "reward")))
+        data.set(("next", "terminated"), done.clone())
+        for key in ("done", "terminated"):
+            data.set(("next", GROUP, key), per_robot.clone())
         data.set(("next", GROUP, "reward"), data.get(("next", GROUP, "reward")) * reward_scale)
         gae(data)
         if initial_net is not None:
