@@ -21,7 +21,7 @@ COMMANDS = {
     "main": ("benchmarks.main", "the README's main job: the shipped GNNs vs Lloyd and the expert, "
              "with 95 % bootstrap intervals"),
     "baselines": ("benchmarks.baselines", "Lloyd vs the clairvoyant expert on the paper config"),
-    "perf": ("benchmarks.perf", "the performance figures the issues ask for, as medians"),
+    "perf": ("benchmarks.perf", "the performance figures of docs/performance.md, as medians"),
     "calibrate": ("benchmarks.calibrate", "sweep init_spread and report Lloyd's peaks covered at t = T"),
     "exploration": ("benchmarks.exploration", "where a controller's cost comes from (peaks never sensed, paths)"),
     "exp1": ("benchmarks.experiments",

@@ -1,4 +1,4 @@
-"""`python -m benchmarks perf`: the performance figures the issues ask for, as medians.
+"""`python -m benchmarks perf`: the performance figures of docs/performance.md, as medians.
 
 Each figure is the median of several repeats, measured in one run on this machine. The targets
 are printed beside them; nothing here asserts (timings are not tests).

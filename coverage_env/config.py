@@ -22,7 +22,7 @@ CALIBRATED_INIT_SPREAD = 4.5
 REWARD_MODES = ("coverage", "delta")
 OBS_MODES = ("paper", "dict", "maps")
 SENSORS = ("disk", "square")
-#: Fields added after the paper config (issue 14); `CoverageConfig.to_json` omits them at their defaults.
+#: Fields added after the paper config; `CoverageConfig.to_json` omits them at their defaults.
 LATER_FIELDS = ("comm_radius", "sensor", "sensor_size", "memory", "unknown_importance", "local_map_size",
                 "peak_range", "truncation", "obs_map_size", "start")
 STARTS = ("cluster", "uniform")
@@ -76,8 +76,9 @@ class CoverageConfig:
     obs_mode: str = "paper"
     """``"paper"``: Box(3) [p - c, m]; ``"dict"``: those features plus neighbour displacements;
     ``"maps"`` (needs `memory` and `local_map_size`): those features plus LPAC's perception input,
-    four `obs_map_size`² channels (explored local map, the neighbours within `comm_radius` as
-    relative x and y, the boundary); see `coverage_env.env.CoverageEnv`."""
+    `coverage_env.sim.MAP_CHANNELS` channels of `obs_map_size`² (explored local map, the neighbours
+    within `comm_radius` as relative x and y, the boundary, the explored share); see
+    `coverage_env.env.CoverageEnv`."""
 
     max_neighbours: int = 6
     """Number of neighbour slots in ``obs_mode="dict"`` observations (nearest neighbours first)."""

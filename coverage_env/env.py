@@ -53,11 +53,11 @@ class CoverageEnv(ParallelEnv):
     padded) and "neighbour_mask" (MultiBinary(max_neighbours)).
 
     `obs_mode="maps"` (with `memory`, e.g. ``coverage_env/CoverageControl-v0``): a `Dict` with
-    "features" and "maps", Box(5, obs_map_size, obs_map_size) float32, LPAC's perception input:
-    the explored local map (CoverageControl's units: the largest density pixel is 1), the
-    neighbours within `comm_radius` as relative x and y channels (Δ / comm_radius), and the
-    boundary; and the share of the window the robot has explored; see
-    `CoverageSim.map_observations`.
+    "features" and "maps", Box(MAP_CHANNELS, obs_map_size, obs_map_size) float32
+    (`coverage_env.sim.MAP_CHANNELS`), LPAC's perception input: the explored local map
+    (CoverageControl's units: the largest density pixel is 1), the neighbours within
+    `comm_radius` as relative x and y channels (Δ / comm_radius), and the boundary; and the share
+    of the window the robot has explored; see `CoverageSim.map_observations`.
 
     With `memory` (``coverage_env/CoverageControl-v0``) the features are those of the robot's
     explored map over its local Voronoi cell (the robots within `comm_radius`, clipped to its
@@ -85,12 +85,9 @@ class CoverageEnv(ParallelEnv):
     No termination (robots never fail). Every agent is truncated after `max_cycles` steps (64).
 
     ## Arguments
-    `CoverageEnv(render_mode=None, config=None, **fields)`: `fields` are `CoverageConfig` fields
-    (`width`, `length`, `domain`, `resolution`, `n_robots`, `sensing_radius`, `max_speed`,
-    `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `obs_mode`,
-    `max_neighbours`, `edge_scale`, `comm_radius`, `sensor`, `sensor_size`, `memory`,
-    `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown or
-    invalid one raises `ValueError`. With a finite `comm_radius` the graph (infos, dict
+    `CoverageEnv(render_mode=None, config=None, **fields)`: `fields` are any `CoverageConfig`
+    fields (that class's docstrings list and explain them); an unknown or invalid one raises
+    `ValueError`. With a finite `comm_radius` the graph (infos, dict
     observations, `graph()`) keeps only Voronoi neighbours closer than it.
     `render_mode` is "rgb_array" or "human".
 

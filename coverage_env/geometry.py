@@ -68,12 +68,12 @@ _NEGLIGIBLE = 1e-12
 # Robot-rows (robots x the rows each one's computation spans: the raster's for the Voronoi
 # moments, the window's for the explored maps) from which a kernel spreads the robots of a
 # single configuration (the moments), of fewer than `_BATCH_THREADS` (the explored-map moments)
-# or of any batch (the local maps) over numba's threads. On the idle 2-core development machine
-# this made a CoverageControl-v0 step (32 robots, 1024 rows) about 1.6x faster
+# or of any batch (the local maps) over numba's threads. Alternated on one machine,
+# this made a CoverageControl-v0 step (32 robots, 1024 rows) faster
 # (results/perf/spread-threads-ab.txt); the paper's world (10 robots, 80 rows) stays serial.
 # Every robot is computed by one thread, in the serial order: the results do not depend on the
 # thread count. Where other processes already hold every core, waking threads waits for time
-# slices (one such 32-robot configuration took 12.9 ms at load 7, 0.47 ms serial): run such
+# slices (many times the serial time, results/LOG.md): run such
 # processes with NUMBA_NUM_THREADS=1 (or `numba.set_num_threads(1)`), which keeps every kernel
 # serial.
 _LARGE_CONFIGURATION = 2**13

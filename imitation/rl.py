@@ -226,7 +226,7 @@ class GNNActorNet(nn.Module):
             x = observation
         lead, n = x.shape[:-2], x.shape[-2]
         x = x.reshape(-1, n, x.shape[-1])
-        shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.gnn.config.edge_scale,
+        shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.gnn.config.shift_scale,
                                x.dtype)
         loc = speed_limited(self.gnn(x, shift), self.max_speed).reshape(*lead, n, 2)
         scale = self.log_std.exp().expand_as(loc)

@@ -129,7 +129,7 @@ def tensors(data: dict[str, np.ndarray], model_config: GNNConfig) -> Samples:
     """
     e, t, n = data["features"].shape[:3]
     features = data["features"]
-    area_offsets, edge_scale = model_config.area_offsets, model_config.edge_scale
+    area_offsets, shift_scale = model_config.area_offsets, model_config.shift_scale
     if area_offsets and "area_offsets" not in data:
         raise ValueError("this GNN takes area offsets, but the data has none: add them with "
                          "imitation.dataset.with_area_offsets(data, env_config)")
@@ -150,7 +150,7 @@ def tensors(data: dict[str, np.ndarray], model_config: GNNConfig) -> Samples:
     shift = torch.empty(e * t, n, n)
     for begin in range(0, e * t, _SHIFT_CHUNK):
         end = begin + _SHIFT_CHUNK
-        shift[begin:end] = shift_operator(adjacency[begin:end], positions[begin:end], edge_scale)
+        shift[begin:end] = shift_operator(adjacency[begin:end], positions[begin:end], shift_scale)
     labels = torch.from_numpy(data["actions"].reshape(e * t, n, 2).astype(np.float32))
     maps = None
     if model_config.takes_maps:

@@ -1,9 +1,9 @@
 """The one protocol every controller follows.
 
 A policy is used in two ways, which give the same actions for the same state, bit for bit, and so
-the same episode for the same seed, whatever the number of environments batched together and
-torch's thread count (except where one environment alone is so large, N x raster rows >= 2**18, that
-`coverage_env.geometry` sums its rows over numba's threads, in another order than in a batch):
+the same episode for the same seed, whatever the number of environments batched together and the
+thread counts of torch and numba (`coverage_env.geometry` computes each robot on one thread, in
+the serial order, also where it spreads one large configuration's robots over the threads):
 
 * the plain PettingZoo loop::
 

@@ -66,13 +66,23 @@ def features(n: int, rng: np.random.Generator) -> np.ndarray:
 # ------------------------------------------------------------------------------------ config
 def test_config_round_trip_and_validation():
     config = GNNConfig(
-        k_hops=1, width=16, layers=3, mlp_hidden=8, activation="tanh", edge_scale=0.2, offset_scale=1.0, mass_scale=5.0
+        k_hops=1, width=16, layers=3, mlp_hidden=8, activation="tanh", shift_scale=0.2, offset_scale=1.0, mass_scale=5.0
     )
     assert GNNConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
-    assert GNNConfig() == GNNConfig(k_hops=2, layers=2, width=64, mlp_hidden=32, activation="relu", edge_scale=0.1)
+    assert GNNConfig() == GNNConfig(k_hops=2, layers=2, width=64, mlp_hidden=32, activation="relu", shift_scale=0.1)
     with pytest.raises(ValueError, match="unknown GNNConfig"):
         GNNConfig.from_dict({"hops": 2})
-    bads = ({"k_hops": -1}, {"width": 0}, {"activation": "gelu"}, {"edge_scale": 0.0}, {"mass_scale": math.inf}, {"layers": 1.5})
+    # the former name of shift_scale, as the shipped checkpoints store it, still reads; both at once do not
+    assert GNNConfig.from_dict({"edge_scale": 0.2}) == GNNConfig(shift_scale=0.2)
+    with pytest.raises(ValueError, match="both 'edge_scale' and its new name 'shift_scale'"):
+        GNNConfig.from_dict({"edge_scale": 0.2, "shift_scale": 0.2})
+    # the map perception's sizes are the env's: the channel count is MAP_CHANNELS, the side obs_map_size's default
+    from coverage_env import CoverageConfig
+    from coverage_env.sim import MAP_CHANNELS
+    assert (GNNConfig().map_channels, GNNConfig().map_size) == (MAP_CHANNELS, CoverageConfig().obs_map_size)
+    with pytest.raises(ValueError, match="map_channels=4.*MAP_CHANNELS = 5"):
+        GNNConfig(perception="cnn", map_channels=4)
+    bads = ({"k_hops": -1}, {"width": 0}, {"activation": "gelu"}, {"shift_scale": 0.0}, {"mass_scale": math.inf}, {"layers": 1.5})
     for bad in bads:
         with pytest.raises(ValueError):
             GNNConfig(**bad)

@@ -33,15 +33,16 @@ from policies.gnn import (
 torch.set_num_threads(1)
 
 CC_ID = "coverage_env/CoverageControl-v0"
-#: The paper architecture's fields: what `GNNConfig().to_dict()` and the shipped checkpoints hold.
-PAPER_KEYS = {"k_hops", "layers", "width", "mlp_hidden", "activation", "edge_scale", "offset_scale", "mass_scale",
+#: The paper architecture's fields: what `GNNConfig().to_dict()` holds (the shipped checkpoints hold
+#: `shift_scale` under its former name, `edge_scale`).
+PAPER_KEYS = {"k_hops", "layers", "width", "mlp_hidden", "activation", "shift_scale", "offset_scale", "mass_scale",
               "area_offsets"}
 PERCEPTION_KEYS = {"perception", "map_channels", "map_size", "cnn_layers", "cnn_channels", "cnn_features"}
 #: A small encoder for 8 x 8 maps, and a small graph part: fast, and every input still matters.
 SMALL_CNN = {"perception": "cnn", "map_size": 8, "cnn_layers": 2, "cnn_channels": 4, "cnn_features": 6, "width": 16,
              "mlp_hidden": 8}
 #: Input scaling for the 128² miniature world below (positions in pixels).
-SMALL_SCALES = {"edge_scale": 1 / 40, "offset_scale": 1 / 8, "mass_scale": 6.0}
+SMALL_SCALES = {"shift_scale": 1 / 40, "offset_scale": 1 / 8, "mass_scale": 6.0}
 
 
 #: CoverageControl's task in miniature (as in test_coveragecontrol): 128², 6 robots, sensor 16,
@@ -268,7 +269,7 @@ def test_act_in_the_pettingzoo_loop_equals_act_batch_bit_for_bit(world):
         env = pettingzoo.make("parallel", CC_ID, obs_mode="maps", max_cycles=2)
         expected = CoverageConfig.coveragecontrol(obs_mode="maps", max_cycles=2)
         torch.manual_seed(0)
-        policy = GNNPolicy(CoverageGNN(GNNConfig(perception="cnn", k_hops=3, edge_scale=1 / 128,
+        policy = GNNPolicy(CoverageGNN(GNNConfig(perception="cnn", k_hops=3, shift_scale=1 / 128,
                                                  offset_scale=1 / 64, mass_scale=32)))
     sim = env.unwrapped.sim
     config = sim.config
@@ -403,17 +404,21 @@ def test_checkpoint_round_trip_of_a_cnn_model(tmp_path):
 
 
 def test_shipped_checkpoints_still_load():
-    """Every shipped checkpoint loads, its stored architecture is its config's `to_dict` exactly;
-    the paper's (written before perception existed) hold none of the perception keys."""
+    """Every shipped checkpoint loads, its stored architecture is its config's `to_dict` exactly
+    (up to the former field names, `LEGACY_NAMES`); the paper's (written before perception existed)
+    hold none of the perception keys."""
+    from policies.gnn.config import LEGACY_NAMES
+
     names = available_checkpoints()
     paper = [name for name in names if name.startswith("paper-")]
     assert "paper-k2" in paper
     for name in names:
         model, metadata = load_checkpoint(CHECKPOINT_DIR / f"{name}.pt")
-        assert model.config.to_dict() == metadata["architecture"], name
+        stored = {LEGACY_NAMES.get(key, key): value for key, value in metadata["architecture"].items()}
+        assert model.config.to_dict() == stored, name
         assert (model.encoder is not None) == model.config.takes_maps, name
         if name in paper:
-            assert set(metadata["architecture"]) <= PAPER_KEYS, name
+            assert set(stored) <= PAPER_KEYS, name
             assert model.config.perception == "none" and model.encoder is None, name
             x, shift = torch.zeros(1, 4, model.config.n_features), torch.zeros(1, 4, 4)
             assert model(x, shift).shape == (1, 4, 2), name
@@ -465,7 +470,7 @@ def test_edge_radius_makes_the_edge_weights_relative_to_the_communication_range(
 
     torch.manual_seed(0)
     model = CoverageGNN(GNNConfig(perception="cnn", map_size=8, cnn_layers=2, cnn_channels=4, cnn_features=8,
-                                  edge_scale=0.025, k_hops=2))
+                                  shift_scale=0.025, k_hops=2))
     actions = {}
     for radius in (40.0, 80.0):
         config = CoverageConfig.coveragecontrol(width=128.0, length=128.0, n_robots=6, n_peaks=6,
@@ -476,7 +481,7 @@ def test_edge_radius_makes_the_edge_weights_relative_to_the_communication_range(
         for _ in range(3):
             sim.step(np.random.default_rng(1).normal(size=(1, 6, 2)))
         relative, absolute = GNNPolicy(model, edge_radius=40.0), GNNPolicy(model)
-        halved = copy_with_edge_scale(model, 0.025 * 40.0 / radius)
+        halved = copy_with_shift_scale(model, 0.025 * 40.0 / radius)
         for policy in (relative, absolute, halved):
             policy.reset_batch(sim)
         actions[radius] = relative.act_batch(sim)
@@ -493,10 +498,21 @@ def test_edge_radius_makes_the_edge_weights_relative_to_the_communication_range(
         GNNPolicy(CoverageGNN(GNNConfig()), edge_radius=40.0).reset_batch(infinite)
 
 
-def copy_with_edge_scale(model, edge_scale):
-    """A GNNPolicy of a copy of `model` whose C is `edge_scale`."""
+def test_a_map_model_refuses_an_env_of_another_map_size():
+    from policies.gnn import CoverageGNN, GNNConfig
+
+    model = CoverageGNN(GNNConfig(perception="cnn", map_size=8, cnn_layers=2, cnn_channels=4, cnn_features=8))
+    config = CoverageConfig.coveragecontrol(width=128.0, length=128.0, n_robots=4, n_peaks=4, sigma_range=(6.0, 9.0),
+                                            sensor_size=16.0, local_map_size=48.0, max_cycles=2, obs_map_size=16)
+    sim = CoverageSim(config)
+    with pytest.raises(ValueError, match=r"reads 8x8 maps \(GNNConfig.map_size\), but the env's obs_map_size is 16"):
+        GNNPolicy(model).reset_batch(sim)
+
+
+def copy_with_shift_scale(model, shift_scale):
+    """A GNNPolicy of a copy of `model` whose C is `shift_scale`."""
     import copy
 
     clone = copy.deepcopy(model)
-    clone.config = clone.config.replace(edge_scale=edge_scale)
+    clone.config = clone.config.replace(shift_scale=shift_scale)
     return GNNPolicy(clone)

@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from coverage_env.config import is_int, is_real
+from coverage_env.config import CoverageConfig, is_int, is_real
+from coverage_env.sim import MAP_CHANNELS
 from coverage_env.extras import require
 
 torch = require("torch")
@@ -27,8 +28,10 @@ N_ACTIONS = 2
 PERCEPTIONS = ("none", "cnn")
 _PERCEPTION_SIZES = ("map_channels", "map_size", "cnn_layers", "cnn_channels", "cnn_features")
 #: The field values of `GNNConfig.coveragecontrol` (the others are the defaults).
-COVERAGECONTROL = {"perception": "cnn", "k_hops": 3, "layers": 3, "edge_scale": 1 / 128, "offset_scale": 1 / 64,
+COVERAGECONTROL = {"perception": "cnn", "k_hops": 3, "layers": 3, "shift_scale": 1 / 128, "offset_scale": 1 / 64,
                    "mass_scale": 32.0}
+#: Former field names still read by `GNNConfig.from_dict` (the shipped checkpoints' metadata).
+LEGACY_NAMES = {"edge_scale": "shift_scale"}
 
 
 @dataclass(frozen=True)
@@ -55,11 +58,12 @@ class GNNConfig:
     """Pointwise nonlinearity σ after every graph convolution and inside the decoder:
     "relu", "tanh" or "leaky_relu" (negative slope 0.01)."""
 
-    edge_scale: float = 0.1
-    """Edge-weight constant C in S_ij = C ||p_i - p_j||. The paper only says "a suitably chosen
-    normalization constant"; the env's graph uses sqrt(N / area) (0.5 for the paper config), but with
-    that C the entries of S² grow large and training spiked in a prototype, while C = 0.1 trained
-    stably. The model always uses this C, whatever `CoverageConfig.edge_scale` says."""
+    shift_scale: float = 0.1
+    """Constant C of the graph shift operator S_ij = C ||p_i - p_j||. The paper only says "a suitably
+    chosen normalization constant". The model always uses this C; the env's own edge weights
+    (`CoverageConfig.edge_scale`, `CoverageSim.edge_scale`: sqrt(N / area) by default) are for
+    `graph()` only. Checkpoints written before the field had this name store it as
+    ``"edge_scale"`` (`LEGACY_NAMES`)."""
 
     offset_scale: float = 0.5
     """Fixed factor applied to the offset features p - c before the first layer. Default 1 / r for
@@ -82,11 +86,12 @@ class GNNConfig:
     appended to the scaled features as the first layer's input. The five fields below apply to
     "cnn" only."""
 
-    map_channels: int = 5
-    """Channels C of the map observation (`coverage_env.sim.MAP_CHANNELS`)."""
+    map_channels: int = MAP_CHANNELS
+    """Channels C of the map observation; must be `coverage_env.sim.MAP_CHANNELS`, what the env gives."""
 
-    map_size: int = 32
-    """Side S of the map observation (``CoverageConfig.obs_map_size``)."""
+    map_size: int = next(f.default for f in dataclasses.fields(CoverageConfig) if f.name == "obs_map_size")
+    """Side S of the map observation; the default is ``CoverageConfig.obs_map_size``'s, and
+    `GNNPolicy` refuses an env whose ``obs_map_size`` differs."""
 
     cnn_layers: int = 3
     """Stride-2 convolutions of the encoder (each halves the side)."""
@@ -130,7 +135,10 @@ class GNNConfig:
             raise ValueError(f"GNNConfig.perception={self.perception!r}: must be one of {PERCEPTIONS}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
-        for name in ("edge_scale", "offset_scale", "mass_scale"):
+        if self.map_channels != MAP_CHANNELS:
+            raise ValueError(f"GNNConfig.map_channels={self.map_channels}: the env's map observations have "
+                             f"coverage_env.sim.MAP_CHANNELS = {MAP_CHANNELS} channels")
+        for name in ("shift_scale", "offset_scale", "mass_scale"):
             value = getattr(self, name)
             if not is_real(value):
                 raise ValueError(f"GNNConfig.{name}={value!r}: must be a number")
@@ -158,7 +166,12 @@ class GNNConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "GNNConfig":
-        """Inverse of `to_dict`; an unknown key raises `ValueError`."""
+        """Inverse of `to_dict`; a key of `LEGACY_NAMES` is read as its new name; an unknown key
+        raises `ValueError`."""
+        for old, new in LEGACY_NAMES.items():
+            if old in data and new in data:
+                raise ValueError(f"GNNConfig: both {old!r} and its new name {new!r} given")
+        data = {LEGACY_NAMES.get(key, key): value for key, value in data.items()}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:

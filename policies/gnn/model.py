@@ -19,7 +19,7 @@ nn = torch.nn
 def shift_operator(
     adjacency: np.ndarray | torch.Tensor,
     positions: np.ndarray | torch.Tensor,
-    edge_scale: float,
+    shift_scale: float,
     dtype: torch.dtype = torch.float32,
 ) -> torch.Tensor:
     """Graph shift operator S_ij = C ||p_i - p_j|| where adjacency[i, j], else exactly 0.
@@ -27,7 +27,7 @@ def shift_operator(
     Args:
         adjacency: (B, N, N) or (N, N) bool (Voronoi/Delaunay neighbours, e.g. `sim.moments.adjacency`).
         positions: (B, N, 2) or (N, 2) robot positions.
-        edge_scale: the constant C.
+        shift_scale: the constant C.
         dtype: dtype of the result.
 
     Returns:
@@ -40,14 +40,14 @@ def shift_operator(
         raise ValueError(f"shift_operator: adjacency {tuple(adjacency.shape)} and positions {tuple(positions.shape)} disagree")
     offsets = positions.unsqueeze(-3) - positions.unsqueeze(-2)  # [..., i, j] = p_j - p_i
     distances = torch.linalg.vector_norm(offsets, dim=-1)
-    weights = edge_scale * distances
+    weights = shift_scale * distances
     return torch.where(adjacency, weights, torch.zeros_like(weights)).to(dtype)
 
 
 def shift_operator_from_neighbours(
     neighbours: Sequence[Sequence[int]],
     displacements: Sequence[np.ndarray],
-    edge_scale: float,
+    shift_scale: float,
     dtype: torch.dtype = torch.float32,
 ) -> torch.Tensor:
 
@@ -67,7 +67,7 @@ def shift_operator_from_neighbours(
             raise ValueError(f"robot {i}: {len(idx)} neighbours but {len(disp)} displacements")
         if len(idx) and (idx.min() < 0 or idx.max() >= n):
             raise ValueError(f"robot {i}: neighbour index out of range 0..{n - 1}: {idx.tolist()}")
-        shift[i, idx] = edge_scale * np.linalg.norm(disp, axis=-1)
+        shift[i, idx] = shift_scale * np.linalg.norm(disp, axis=-1)
     return torch.as_tensor(shift, dtype=dtype)
 
 
@@ -131,7 +131,7 @@ class CoverageGNN(nn.Module):
 
     `forward(x, shift)`: x (B, N, F) raw features [p - c, m], F = ``config.n_features`` (and p - g
     with ``config.area_offsets``; the scaling of `config` is applied inside), shift (B, N, N) from
-    `shift_operator` with C = ``config.edge_scale``; unbatched (N, F) and (N, N) inputs give (N, 2).
+    `shift_operator` with C = ``config.shift_scale``; unbatched (N, F) and (N, N) inputs give (N, 2).
     A model with ``config.perception="cnn"`` also takes ``maps`` (B, N, C, S, S), the robots' map
     observations, through its `MapEncoder` (``encoder``; None without perception). Returns the
     actions (B, N, 2), unclipped (the env clips them to ``max_speed``). ``per_graph=True`` takes
@@ -195,7 +195,7 @@ class CoverageGNN(nn.Module):
     def shift_operator(self, adjacency: Any, positions: Any) -> torch.Tensor:
         """`shift_operator` with this model's C, on this model's device and dtype."""
         param = next(self.parameters())
-        return shift_operator(adjacency, positions, self.config.edge_scale).to(param.device, param.dtype)
+        return shift_operator(adjacency, positions, self.config.shift_scale).to(param.device, param.dtype)
 
     def extra_repr(self) -> str:
         return f"communication={self.communication}"

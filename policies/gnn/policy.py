@@ -57,7 +57,7 @@ class GNNPolicy:
 
     `edge_radius` (default None) makes the edge weights relative to the communication range: on
     an env whose ``comm_radius`` is R the policy uses C · edge_radius / R in place of the model's C
-    (``config.edge_scale``), so S_ij = C · edge_radius · d_ij / R, as it was at training on
+    (``config.shift_scale``), so S_ij = C · edge_radius · d_ij / R, as it was at training on
     R = edge_radius. A checkpoint's ``metadata["edge_radius"]`` is adopted as the gain is.
     Without it a model trained on one radius sees edge weights and neighbour counts grow together
     on a larger one.
@@ -76,7 +76,7 @@ class GNNPolicy:
             if not (is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value!r}: must be a finite number > 0")
         self.edge_radius = None if edge_radius is None else float(edge_radius)
-        self.edge_scale = model.config.edge_scale  # C, until reset tells the communication range
+        self.shift_scale = model.config.shift_scale  # C, until reset tells the communication range
         self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
         self.action_gain = float(action_gain)
@@ -139,26 +139,30 @@ class GNNPolicy:
         self.agents = list(env.possible_agents)
         config = _config_of(env)
         self.max_speed = math.inf if config is None else float(config.max_speed)
-        self._set_edge_scale(config)
+        self._set_shift_scale(config)
         self._env = env if self.model.config.area_offsets else None
 
     def reset_batch(self, sim: Any) -> None:
         """Remember the speed limit of the robots of `sim` (a `CoverageSim`) and its
         communication range (for `edge_radius`)."""
         self.max_speed = float(sim.config.max_speed)
-        self._set_edge_scale(sim.config)
+        self._set_shift_scale(sim.config)
 
-    def _set_edge_scale(self, config: Any) -> None:
+    def _set_shift_scale(self, config: Any) -> None:
         """C for an env of `config`: the model's, scaled by edge_radius / comm_radius when
-        `edge_radius` is set."""
-        self.edge_scale = self.model.config.edge_scale
+        `edge_radius` is set. Refuses an env whose map observations are not the model's size."""
+        size = getattr(config, "obs_map_size", None)
+        if self.model.config.takes_maps and size is not None and size != self.model.config.map_size:
+            raise ValueError(f"this GNN reads {self.model.config.map_size}x{self.model.config.map_size} maps "
+                             f"(GNNConfig.map_size), but the env's obs_map_size is {size}")
+        self.shift_scale = self.model.config.shift_scale
         if self.edge_radius is None:
             return
         radius = getattr(config, "comm_radius", math.inf)
         if not math.isfinite(radius):
             raise ValueError(f"this GNN's edge weights are relative to the communication range (edge_radius="
                              f"{self.edge_radius}), but the env's comm_radius is {radius}")
-        self.edge_scale = self.model.config.edge_scale * self.edge_radius / radius
+        self.shift_scale = self.model.config.shift_scale * self.edge_radius / radius
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, np.ndarray]:
         agents = list(observations)
@@ -186,7 +190,7 @@ class GNNPolicy:
             keep = [k for k, name in enumerate(names) if name in observations]  # messages only from live robots
             neighbours[i] = [index[names[k]] for k in keep]
             displacements[i] = disp[keep]
-        shift = shift_operator_from_neighbours(neighbours, displacements, self.edge_scale, torch.float64)
+        shift = shift_operator_from_neighbours(neighbours, displacements, self.shift_scale, torch.float64)
         maps = None
         if self.model.config.takes_maps:
             if not all(isinstance(observations[a], Mapping) and "maps" in observations[a] for a in agents):
@@ -221,7 +225,7 @@ class GNNPolicy:
                              else "this GNN has no perception: it takes no maps")
         features = torch.as_tensor(features)
         unbatched = features.dim() == 2
-        shift = shift_operator(adjacency, positions, self.edge_scale, torch.float64)
+        shift = shift_operator(adjacency, positions, self.shift_scale, torch.float64)
         if unbatched:
             features, shift = features[None], shift[None]
             maps = None if maps is None else np.asarray(maps)[None]
