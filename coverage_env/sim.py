@@ -247,7 +247,7 @@ class CoverageSim:
     def _advance(self, actions: np.ndarray) -> np.ndarray:
         """`step` on environments that were all reset, with `actions` that passed the checks of
         `validate_actions` (`CoverageEnv` validates its own and steps only after a reset)."""
-        actions = clip_speed(actions, self.config.max_speed)
+        actions = limit_speed(actions, self.config.max_speed)
         self.positions = self.constrain_motion(self.positions, self.positions + actions)
         self.steps += 1
         self.previous_reward = self.reward.copy()
@@ -532,17 +532,19 @@ def area_offsets(positions: np.ndarray, domain: Domain, sensing_radius: float,
     return offsets.reshape(positions.shape)
 
 
-def clip_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
-    """Scale each finite action (..., 2) down to norm `max_speed` where it is longer (also where
-    its norm overflows float64: such an action is first divided by its largest component)."""
+def limit_speed(actions: np.ndarray, max_speed: float, dtype: type = np.float64) -> np.ndarray:
+    """The speed law: each finite action (..., 2) scaled down to norm `max_speed` where it is
+    longer (also where its norm overflows float64: such an action is first divided by its largest
+    component), computed in float64 and returned as `dtype` (the policies ask for the action
+    space's float32)."""
     actions = np.asarray(actions, dtype=np.float64)
-    clipped = np.empty(actions.shape)
-    _clip_speed(np.ascontiguousarray(actions).reshape(-1, 2), float(max_speed), clipped.reshape(-1, 2))
-    return clipped
+    limited = np.empty(actions.shape)
+    _limit_speed(np.ascontiguousarray(actions).reshape(-1, 2), float(max_speed), limited.reshape(-1, 2))
+    return limited if dtype is np.float64 else limited.astype(dtype)
 
 
 @numba.njit(cache=True)
-def _clip_speed(actions, max_speed, out):
+def _limit_speed(actions, max_speed, out):
     for m in range(actions.shape[0]):
         x, y = actions[m, 0], actions[m, 1]
         norm = np.hypot(x, y)

@@ -84,7 +84,7 @@ from imitation.train import (
 )
 from policies.gnn import CoverageGNN, GNNPolicy, shift_operator
 
-__all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "speed_limited"]
+__all__ = ["RLConfig", "RLResult", "GNNActorNet", "StateCritic", "fold_gain", "train_ppo", "limit_speed"]
 
 GROUP = "robots"
 
@@ -202,8 +202,8 @@ class RLResult:
 
 
 # ------------------------------------------------------------------------------------- modules
-def speed_limited(mu: torch.Tensor, max_speed: float) -> torch.Tensor:
-    """μ scaled down to norm `max_speed` where longer (`policies.base.limit_speed` in torch)."""
+def limit_speed(mu: torch.Tensor, max_speed: float) -> torch.Tensor:
+    """μ scaled down to norm `max_speed` where longer: the speed law (`coverage_env.sim.limit_speed`) in torch."""
     norm = torch.linalg.vector_norm(mu, dim=-1, keepdim=True)
     return mu * torch.clamp(max_speed / norm.clamp_min(1e-12), max=1.0)
 
@@ -228,7 +228,7 @@ class GNNActorNet(nn.Module):
         x = x.reshape(-1, n, x.shape[-1])
         shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.gnn.config.shift_scale,
                                x.dtype)
-        loc = speed_limited(self.gnn(x, shift), self.max_speed).reshape(*lead, n, 2)
+        loc = limit_speed(self.gnn(x, shift), self.max_speed).reshape(*lead, n, 2)
         scale = self.log_std.exp().expand_as(loc)
         return loc, scale
 

@@ -11,9 +11,9 @@
 from policies.base import Policy
 from policies.cvt import CentralizedCVT, ClairvoyantCVT, DecentralizedCVT
 from policies.expert import ExpertPlan, ExpertPolicy
-from policies.lloyd import LloydPolicy, lloyd_descent
+from policies.lloyd import LloydPolicy
 
-__all__ = ["CentralizedCVT", "ClairvoyantCVT", "DecentralizedCVT", "ExpertPlan", "ExpertPolicy", "LloydPolicy", "Policy", "lloyd_descent"]
+__all__ = ["CentralizedCVT", "ClairvoyantCVT", "DecentralizedCVT", "ExpertPlan", "ExpertPolicy", "LloydPolicy", "Policy"]
 
 
 def __getattr__(name: str):

@@ -29,7 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from coverage_env.sim import CoverageSim, clip_speed
+from coverage_env.sim import CoverageSim
 
 
 @runtime_checkable
@@ -56,7 +56,3 @@ def features_of(observation: Any) -> np.ndarray:
     return np.asarray(observation)
 
 
-def limit_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
-    """Actions (..., 2) scaled down to norm `max_speed` as the simulator does
-    (`coverage_env.sim.clip_speed`, in float64), then cast to the action space's float32."""
-    return clip_speed(np.asarray(actions, dtype=np.float64), max_speed).astype(np.float32)

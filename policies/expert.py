@@ -2,14 +2,14 @@
 drive there.
 
 Planning (`plan`): M random starts uniform in the domain, each improved by full-information
-Lloyd iterations p <- c(p) (r = ∞) until max ||p - c|| < `tolerance` or `max_iterations`; the
+Lloyd iterations p <- c(p) (r = ∞) until max_i ||p_i - c_i||_∞ < `tolerance` or `max_iterations`; the
 configuration with the best coverage reward J is kept (ranked by J itself). Acting: robots are
 assigned to the planned goals by the Hungarian algorithm on squared distance from their *current*
 positions, recomputed at every call, and driven with speed-limited proportional control. Because
 the assignment is recomputed, the expert labels any state, not just its own trajectory (DAgger).
 
-The M runs (and, over a `CoverageSim`, the runs of every environment) are one batched kernel call
-per iteration. The random starts are drawn from a generator seeded by (`seed`, a checksum of the
+The M runs (and, over a `CoverageSim`, the runs of every environment) are one call of
+`coverage_env.geometry.lloyd_iterations`, each run its own compiled loop. The random starts are drawn from a generator seeded by (`seed`, a checksum of the
 episode's density), so the plan depends only on the episode, not on the order episodes come in.
 """
 
@@ -22,11 +22,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from coverage_env.geometry import cell_moments
+from coverage_env.geometry import cell_moments, lloyd_iterations
 from coverage_env.oracle import Oracle
-from coverage_env.sim import CoverageSim
-from policies.base import limit_speed
-from policies.lloyd import lloyd_descent
+from coverage_env.sim import CoverageSim, limit_speed
 
 #: M, the expert's random starts unless told otherwise (`ExpertPolicy`'s default; the paper's 16).
 N_RUNS = 16
@@ -89,9 +87,10 @@ class ExpertPolicy:
         starts = np.concatenate([self._random_starts(oracle, n_robots) for oracle in oracles])
         tables = oracles[0].tables[None] if len(oracles) == 1 else np.stack([oracle.tables for oracle in oracles])
         slots = np.repeat(np.arange(len(oracles)), m)
-        configurations, iterations = lloyd_descent(
-            starts, tables, slots, domain.origin, domain.resolution, self.max_iterations, self.tolerance
+        configurations, per_configuration = lloyd_iterations(
+            starts, tables, domain.origin, domain.resolution, self.max_iterations, self.tolerance, slots
         )
+        iterations = int(per_configuration.max()) if len(per_configuration) else 0
         rewards = cell_moments(configurations, tables, domain.origin, domain.resolution, np.inf, slots,
                                graph=False).reward
         plans = []
@@ -133,4 +132,4 @@ class ExpertPolicy:
         robots, targets = linear_sum_assignment(np.einsum("ijk,ijk->ij", gaps, gaps))
         assigned = np.empty_like(positions)
         assigned[robots] = goals[targets]
-        return limit_speed(self.gain * (assigned - positions), self.max_speed)
+        return limit_speed(self.gain * (assigned - positions), self.max_speed, np.float32)

@@ -7,9 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from coverage_env.geometry import lloyd_iterations
-from coverage_env.sim import CoverageSim
-from policies.base import features_of, limit_speed
+from coverage_env.sim import CoverageSim, limit_speed
+from policies.base import features_of
 
 LLOYD_MODES = ("clip", "gradient")
 
@@ -50,25 +49,4 @@ class LloydPolicy:
         offset = -features[..., :2].astype(np.float64)
         if self.mode == "gradient":
             offset = 2.0 * features[..., 2:3].astype(np.float64) * offset
-        return limit_speed(self.gain * offset, self.max_speed)
-
-
-def lloyd_descent(
-    starts: np.ndarray,
-    tables: np.ndarray,
-    slots: np.ndarray,
-    origin: tuple[float, float],
-    resolution: float,
-    max_iterations: int,
-    tolerance: float,
-) -> tuple[np.ndarray, int]:
-    """Full-information Lloyd iterations p <- c(p) (r = ∞, no speed limit) on B configurations.
-
-    Configurations (B, N, 2) in `starts` use the density tables `tables[slots[b]]`. A
-    configuration stops moving once max_i ||p_i - c_i|| < `tolerance`; the loop ends when all have
-    stopped or after `max_iterations`. Returns the final configurations and the iterations run
-    (the most any configuration ran). Each configuration iterates on its own in compiled code
-    (`coverage_env.geometry.lloyd_iterations`).
-    """
-    positions, iterations = lloyd_iterations(starts, tables, origin, resolution, max_iterations, tolerance, slots)
-    return positions, int(iterations.max()) if len(iterations) else 0
+        return limit_speed(self.gain * offset, self.max_speed, np.float32)

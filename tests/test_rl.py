@@ -18,7 +18,7 @@ pytest.importorskip("torchrl")
 import torch  # noqa: E402
 
 from coverage_env.config import CoverageConfig  # noqa: E402
-from imitation.rl import RLConfig, fold_gain, rl_metadata, speed_limited, train_ppo  # noqa: E402
+from imitation.rl import RLConfig, fold_gain, limit_speed, rl_metadata, train_ppo  # noqa: E402
 from imitation.train import TrainingDiverged, final_rewards  # noqa: E402
 from policies.gnn import GNNPolicy, load_checkpoint, save_checkpoint  # noqa: E402
 
@@ -37,7 +37,7 @@ def test_fold_gain_equals_policy_gain():
     folded.reset_batch(sim)
     np.testing.assert_allclose(folded.act_batch(sim), policy.act_batch(sim), rtol=1e-5, atol=1e-6)
     mu = torch.tensor([[3.0, 4.0], [0.3, 0.4]])
-    assert torch.allclose(speed_limited(mu, 1.0), torch.tensor([[0.6, 0.8], [0.3, 0.4]]))
+    assert torch.allclose(limit_speed(mu, 1.0), torch.tensor([[0.6, 0.8], [0.3, 0.4]]))
 
 
 def test_short_fine_tuning_improves_a_weakened_policy(tmp_path):

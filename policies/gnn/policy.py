@@ -12,7 +12,8 @@ import numpy as np
 
 from coverage_env.config import is_real
 from coverage_env.extras import require
-from policies.base import features_of, limit_speed
+from coverage_env.sim import limit_speed
+from policies.base import features_of
 from policies.gnn import checkpoint
 from policies.gnn.config import N_FEATURES
 from policies.gnn.model import (
@@ -244,7 +245,7 @@ class GNNPolicy:
             out = model(x, shift.to(device, torch.float64), communication=self.communication, per_graph=True,
                         maps=maps)
         out = out.cpu().numpy() * self.action_gain
-        return limit_speed(out, self.max_speed)
+        return limit_speed(out, self.max_speed, np.float32)
 
     def _float64_model(self) -> CoverageGNN:
         """The float64 copy of `model`, remade when a parameter was replaced or changed in place
