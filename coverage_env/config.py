@@ -9,7 +9,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -148,89 +149,82 @@ class CoverageConfig:
     [0, ``pRobotInitDist``]² with ``pRobotInitDist`` = the world's side)."""
 
     def __post_init__(self) -> None:
-        def fail(name: str, value: Any, why: str) -> None:
-            raise ValueError(f"CoverageConfig.{name}={value!r}: {why}")
-
-        for name in ("width", "length", "resolution", "max_speed"):
-            value = getattr(self, name)
-            if not is_real(value) or not math.isfinite(value) or value <= 0:
-                fail(name, value, "must be a finite number > 0")
-        if not is_real(self.sensing_radius) or math.isnan(self.sensing_radius) or self.sensing_radius < 0:
-            fail("sensing_radius", self.sensing_radius, "must be >= 0 (math.inf allowed)")
-        if not is_real(self.init_spread) or not math.isfinite(self.init_spread) or self.init_spread < 0:
-            fail("init_spread", self.init_spread, "must be a finite number >= 0")
-        for name, low in (("n_robots", 1), ("max_cycles", 1), ("n_peaks", 1), ("max_neighbours", 0)):
-            value = getattr(self, name)
-            if not is_int(value) or value < low:
-                fail(name, value, f"must be an integer >= {low}")
+        positive = (lambda v: is_real(v) and math.isfinite(v) and v > 0, "must be a finite number > 0")
+        check_fields(self, {
+            "width": positive, "length": positive, "resolution": positive, "max_speed": positive,
+            "sensing_radius": (lambda v: is_real(v) and not math.isnan(v) and v >= 0, "must be >= 0 (math.inf allowed)"),
+            "init_spread": (lambda v: is_real(v) and math.isfinite(v) and v >= 0, "must be a finite number >= 0"),
+            **{name: (lambda v, low=low: is_int(v) and v >= low, f"must be an integer >= {low}")
+               for name, low in (("n_robots", 1), ("max_cycles", 1), ("n_peaks", 1), ("max_neighbours", 0))},
+        })
         low, high = _pair(self.sigma_range, "sigma_range")
         if not (0 < low <= high and math.isfinite(high)):
-            fail("sigma_range", self.sigma_range, "must be (low, high) with 0 < low <= high < inf")
+            reject(self, "sigma_range", "must be (low, high) with 0 < low <= high < inf")
         if self.reward_mode not in REWARD_MODES:
-            fail("reward_mode", self.reward_mode, f"must be one of {REWARD_MODES}")
+            reject(self, "reward_mode", f"must be one of {REWARD_MODES}")
         if self.obs_mode not in OBS_MODES:
-            fail("obs_mode", self.obs_mode, f"must be one of {OBS_MODES}")
+            reject(self, "obs_mode", f"must be one of {OBS_MODES}")
         if self.edge_scale is not None and (
             not is_real(self.edge_scale) or not math.isfinite(self.edge_scale) or not self.edge_scale > 0
         ):
-            fail("edge_scale", self.edge_scale, "must be None or a finite number > 0")
+            reject(self, "edge_scale", "must be None or a finite number > 0")
         if self.obs_mode == "dict" and self.max_neighbours < 1:
-            fail("max_neighbours", self.max_neighbours, 'must be >= 1 with obs_mode="dict"')
+            reject(self, "max_neighbours", 'must be >= 1 with obs_mode="dict"')
         object.__setattr__(self, "sigma_range", (float(low), float(high)))
-        self._check_coveragecontrol_fields(fail)
-        self._check_domain_and_density(fail)
+        self._check_coveragecontrol_fields()
+        self._check_domain_and_density()
 
-    def _check_coveragecontrol_fields(self, fail: Any) -> None:
+    def _check_coveragecontrol_fields(self) -> None:
         """Validate the fields added for CoverageControl's task (comm range, square sensor,
         memory, its density and start)."""
         if not is_real(self.comm_radius) or math.isnan(self.comm_radius) or not self.comm_radius > 0:
-            fail("comm_radius", self.comm_radius, "must be a number > 0 (math.inf allowed)")
+            reject(self, "comm_radius", "must be a number > 0 (math.inf allowed)")
         if self.sensor not in SENSORS:
-            fail("sensor", self.sensor, f"must be one of {SENSORS}")
+            reject(self, "sensor", f"must be one of {SENSORS}")
         if self.sensor == "square":
             if (self.sensor_size is None or not is_real(self.sensor_size) or not math.isfinite(self.sensor_size)
                     or not self.sensor_size > 0):
-                fail("sensor_size", self.sensor_size, 'must be a finite number > 0 with sensor="square"')
+                reject(self, "sensor_size", 'must be a finite number > 0 with sensor="square"')
         elif self.sensor_size is not None:
-            fail("sensor_size", self.sensor_size, 'must be None with sensor="disk" (use sensing_radius)')
+            reject(self, "sensor_size", 'must be None with sensor="disk" (use sensing_radius)')
         if not isinstance(self.memory, (bool, np.bool_)):
-            fail("memory", self.memory, "must be True or False")
+            reject(self, "memory", "must be True or False")
         if not is_real(self.unknown_importance) or not math.isfinite(self.unknown_importance) or self.unknown_importance < 0:
-            fail("unknown_importance", self.unknown_importance, "must be a finite number >= 0")
+            reject(self, "unknown_importance", "must be a finite number >= 0")
         if self.local_map_size is not None and (
             not is_real(self.local_map_size) or not math.isfinite(self.local_map_size) or not self.local_map_size > 0
         ):
-            fail("local_map_size", self.local_map_size, "must be None or a finite number > 0")
+            reject(self, "local_map_size", "must be None or a finite number > 0")
         if self.memory:
             if self.domain is not None:
-                fail("memory", self.memory, "explored maps need the rectangular domain (domain=None)")
+                reject(self, "memory", "explored maps need the rectangular domain (domain=None)")
             if self.sensor != "square":
-                fail("memory", self.memory, 'explored maps need sensor="square" (CoverageControl\'s window)')
+                reject(self, "memory", 'explored maps need sensor="square" (CoverageControl\'s window)')
             for name in ("sensor_size", "local_map_size"):
                 value = getattr(self, name)
                 if value is not None and not _even_pixels(value, self.resolution):
-                    fail(name, value, f"must be an even number of pixels (resolution {self.resolution}) with memory")
+                    reject(self, name, f"must be an even number of pixels (resolution {self.resolution}) with memory")
         if self.peak_range is not None:
             low, high = _pair(self.peak_range, "peak_range")
             if not (0 < low <= high and math.isfinite(high)):
-                fail("peak_range", self.peak_range, "must be None or (low, high) with 0 < low <= high < inf")
+                reject(self, "peak_range", "must be None or (low, high) with 0 < low <= high < inf")
             object.__setattr__(self, "peak_range", (low, high))
         if not is_real(self.truncation) or math.isnan(self.truncation) or not self.truncation > 0:
-            fail("truncation", self.truncation, "must be a number > 0 (math.inf: no truncation)")
+            reject(self, "truncation", "must be a number > 0 (math.inf: no truncation)")
         if math.isfinite(self.truncation) and self.peak_range is None:
-            fail("truncation", self.truncation, "needs peak_range (CoverageControl's features); the paper's are untruncated")
+            reject(self, "truncation", "needs peak_range (CoverageControl's features); the paper's are untruncated")
         if self.start not in STARTS:
-            fail("start", self.start, f"must be one of {STARTS}")
+            reject(self, "start", f"must be one of {STARTS}")
         if not is_int(self.obs_map_size) or self.obs_map_size < 1:
-            fail("obs_map_size", self.obs_map_size, "must be an integer >= 1")
+            reject(self, "obs_map_size", "must be an integer >= 1")
         if self.obs_mode == "maps":
             if not self.memory or self.local_map_size is None:
-                fail("obs_mode", self.obs_mode, '"maps" needs memory=True and a local_map_size')
+                reject(self, "obs_mode", '"maps" needs memory=True and a local_map_size')
             pixels = round(self.local_map_size / self.resolution)
             if pixels % self.obs_map_size:
-                fail("obs_map_size", self.obs_map_size, f"must divide local_map_size in pixels ({pixels})")
+                reject(self, "obs_map_size", f"must divide local_map_size in pixels ({pixels})")
 
-    def _check_domain_and_density(self, fail: Any) -> None:
+    def _check_domain_and_density(self) -> None:
         """Rasterize the domain (and normalize the density) once, so that an empty, malformed,
         self-intersecting or oversized domain, a resolution that does not divide the rectangle,
         or a bad raster fails here, naming the field, rather than later inside the simulator."""
@@ -241,13 +235,13 @@ class CoverageConfig:
             domain = Domain.from_config(self)
         except (TypeError, ValueError) as error:
             if self.domain is None:
-                fail("resolution", self.resolution, f"{error} (width={self.width}, length={self.length})")
-            fail("domain", self.domain, str(error))
+                reject(self, "resolution", f"{error} (width={self.width}, length={self.length})")
+            reject(self, "domain", str(error))
         if self.density is not None:
             try:
                 normalize(self.density, domain)
             except (TypeError, ValueError) as error:
-                fail("density", self.density, str(error))
+                reject(self, "density", str(error))
 
     @classmethod
     def coveragecontrol(cls, **changes: Any) -> "CoverageConfig":
@@ -310,6 +304,19 @@ class CoverageConfig:
             if data.get(name) is not None:
                 data[name] = tuple(data[name])
         return cls.from_kwargs(**data)
+
+
+def reject(config: Any, name: str, why: str) -> NoReturn:
+    """The one error of every config dataclass's validation: ``ValueError("Class.name=value: why")``."""
+    raise ValueError(f"{type(config).__name__}.{name}={getattr(config, name)!r}: {why}")
+
+
+def check_fields(config: Any, rules: Mapping[str, tuple[Callable[[Any], bool], str]]) -> None:
+    """Validate the fields of a config dataclass: `rules` maps a field to (a test of its value, what
+    the value must be); the first field that fails is rejected (`reject`)."""
+    for name, (valid, why) in rules.items():
+        if not valid(getattr(config, name)):
+            reject(config, name, why)
 
 
 def is_real(value: Any) -> bool:

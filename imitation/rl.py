@@ -72,7 +72,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from coverage_env.cli import fraction, nonnegative_float, nonnegative_int, positive_float, positive_int
-from coverage_env.config import CoverageConfig
+from coverage_env.config import CoverageConfig, check_fields, is_int, is_real
 from coverage_env.files import atomic_write
 from coverage_env.seeds import RL_TRAINING, VALIDATION
 from imitation.train import (
@@ -160,24 +160,20 @@ class RLConfig:
     """torch CPU threads (None: torch's default)."""
 
     def __post_init__(self) -> None:
-        positive, finite, fraction = "must be >= 1", "must be a finite number > 0", "must be in (0, 1]"
-        checks = {
-            "num_envs": (self.num_envs >= 1, positive), "iterations": (self.iterations >= 1, positive),
-            "epochs": (self.epochs >= 1, positive), "minibatch": (self.minibatch >= 1, positive),
-            "lr": (0 < self.lr < math.inf, finite), "critic_lr": (0 < self.critic_lr < math.inf, finite),
-            "gamma": (0 < self.gamma <= 1, fraction), "lmbda": (0 <= self.lmbda <= 1, "must be in [0, 1]"),
-            "clip_epsilon": (self.clip_epsilon > 0, "must be > 0"), "init_std": (0 < self.init_std < math.inf, finite),
-            "reward_scale": (0 < self.reward_scale < math.inf, finite),
-            "bc_coef": (0 <= self.bc_coef < math.inf, "must be a finite number >= 0"),
-            "bc_decay": (0 < self.bc_decay <= 1, fraction),
-            "eval_every": (self.eval_every >= 1, positive), "state_every": (self.state_every >= 1, positive),
-            "reward_mode": (self.reward_mode in ("delta", "coverage"), "must be 'delta' or 'coverage'"),
-            "credit": (self.credit in ("team", "robot"), "must be 'team' or 'robot'"),
-            "minutes": (self.minutes is None or 0 < self.minutes < math.inf, "must be None or a finite number > 0"),
-        }
-        for name, (ok, why) in checks.items():
-            if not ok:
-                raise ValueError(f"RLConfig.{name}={getattr(self, name)!r}: {why}")
+        positive = (lambda v: is_int(v) and v >= 1, "must be an integer >= 1")
+        finite = (lambda v: is_real(v) and 0 < v < math.inf, "must be a finite number > 0")
+        fraction = (lambda v: is_real(v) and 0 < v <= 1, "must be in (0, 1]")
+        check_fields(self, {
+            "num_envs": positive, "iterations": positive, "epochs": positive, "minibatch": positive,
+            "lr": finite, "critic_lr": finite, "gamma": fraction,
+            "lmbda": (lambda v: is_real(v) and 0 <= v <= 1, "must be in [0, 1]"),
+            "clip_epsilon": (lambda v: is_real(v) and v > 0, "must be > 0"), "init_std": finite,
+            "reward_scale": finite, "bc_coef": (lambda v: is_real(v) and 0 <= v < math.inf, "must be a finite number >= 0"),
+            "bc_decay": fraction, "eval_every": positive, "state_every": positive,
+            "reward_mode": (lambda v: v in ("delta", "coverage"), "must be 'delta' or 'coverage'"),
+            "credit": (lambda v: v in ("team", "robot"), "must be 'team' or 'robot'"),
+            "minutes": (lambda v: v is None or (is_real(v) and 0 < v < math.inf), "must be None or a finite number > 0"),
+        })
         self.validation_seeds = tuple(int(v) for v in self.validation_seeds)
 
 

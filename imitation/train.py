@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from coverage_env.config import CoverageConfig, is_real
+from coverage_env.config import CoverageConfig, check_fields, is_int, is_real
 from imitation.augment import Symmetry, symmetries
 from policies.gnn import CoverageGNN, GNNConfig, shift_operator
 from policies.rollout import rollout
@@ -66,17 +66,15 @@ class TrainConfig:
     the square, for square worlds such as CoverageControl's); "none" uses the data as it is."""
 
     def __post_init__(self) -> None:
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"TrainConfig.schedule={self.schedule!r}: must be one of {SCHEDULES}")
-        if self.augment not in AUGMENTATIONS:
-            raise ValueError(f"TrainConfig.augment={self.augment!r}: must be one of {tuple(AUGMENTATIONS)}")
-        for name, valid, rule in (("epochs", self.epochs >= 1, ">= 1"), ("batch_size", self.batch_size >= 1, ">= 1"),
-                                  ("lr", is_real(self.lr) and 0 < self.lr < math.inf, "a finite number > 0"),
-                                  ("weight_decay", is_real(self.weight_decay) and 0 <= self.weight_decay < math.inf,
-                                   "a finite number >= 0"),
-                                  ("val_fraction", 0 <= self.val_fraction < 1, "in [0, 1)")):
-            if not valid:
-                raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r}: must be {rule}")
+        check_fields(self, {
+            "schedule": (lambda v: v in SCHEDULES, f"must be one of {SCHEDULES}"),
+            "augment": (lambda v: v in AUGMENTATIONS, f"must be one of {tuple(AUGMENTATIONS)}"),
+            "epochs": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+            "batch_size": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+            "lr": (lambda v: is_real(v) and 0 < v < math.inf, "must be a finite number > 0"),
+            "weight_decay": (lambda v: is_real(v) and 0 <= v < math.inf, "must be a finite number >= 0"),
+            "val_fraction": (lambda v: is_real(v) and 0 <= v < 1, "must be in [0, 1)"),
+        })
 
 
 @dataclass

@@ -80,7 +80,7 @@ def test_config_round_trip_and_validation():
     from coverage_env import CoverageConfig
     from coverage_env.sim import MAP_CHANNELS
     assert (GNNConfig().map_channels, GNNConfig().map_size) == (MAP_CHANNELS, CoverageConfig().obs_map_size)
-    with pytest.raises(ValueError, match="map_channels=4.*MAP_CHANNELS = 5"):
+    with pytest.raises(ValueError, match="GNNConfig.map_channels=4: .*MAP_CHANNELS = 5"):
         GNNConfig(perception="cnn", map_channels=4)
     bads = ({"k_hops": -1}, {"width": 0}, {"activation": "gelu"}, {"shift_scale": 0.0}, {"mass_scale": math.inf}, {"layers": 1.5})
     for bad in bads:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from coverage_env.config import CoverageConfig, is_int, is_real
+from coverage_env.config import CoverageConfig, check_fields, is_int, is_real
 from coverage_env.sim import MAP_CHANNELS
 from coverage_env.extras import require
 
@@ -118,33 +118,23 @@ class GNNConfig:
         return self.n_features + self.cnn_features * self.takes_maps
 
     def __post_init__(self) -> None:
+        positive = (lambda v: is_int(v) and v >= 1, "must be an integer >= 1")
+        scale = (lambda v: is_real(v) and math.isfinite(v) and v > 0, "must be a finite number > 0")
+        check_fields(self, {
+            "k_hops": (lambda v: is_int(v) and v >= 0, "must be an integer >= 0 (the paper uses 0, 1 or 2)"),
+            **{name: positive for name in ("layers", "width", "mlp_hidden", *_PERCEPTION_SIZES)},
+            "area_offsets": (lambda v: isinstance(v, (bool, np.bool_)), "must be True or False"),
+            "perception": (lambda v: v in PERCEPTIONS, f"must be one of {PERCEPTIONS}"),
+            "activation": (lambda v: v in ACTIVATIONS, f"must be one of {sorted(ACTIVATIONS)}"),
+            "map_channels": (lambda v: v == MAP_CHANNELS,
+                             f"the env's map observations have coverage_env.sim.MAP_CHANNELS = {MAP_CHANNELS} channels"),
+            **{name: scale for name in ("shift_scale", "offset_scale", "mass_scale")},
+        })
         for name in ("k_hops", "layers", "width", "mlp_hidden", *_PERCEPTION_SIZES):
-            value = getattr(self, name)
-            if not is_int(value):
-                raise ValueError(f"GNNConfig.{name}={value!r}: must be an integer")
-            object.__setattr__(self, name, int(value))
-        if self.k_hops < 0:
-            raise ValueError(f"GNNConfig.k_hops={self.k_hops}: must be >= 0 (the paper uses 0, 1 or 2)")
-        for name in ("layers", "width", "mlp_hidden", *_PERCEPTION_SIZES):
-            if getattr(self, name) < 1:
-                raise ValueError(f"GNNConfig.{name}={getattr(self, name)}: must be >= 1")
-        if not isinstance(self.area_offsets, (bool, np.bool_)):
-            raise ValueError(f"GNNConfig.area_offsets={self.area_offsets!r}: must be True or False")
-        object.__setattr__(self, "area_offsets", bool(self.area_offsets))
-        if self.perception not in PERCEPTIONS:
-            raise ValueError(f"GNNConfig.perception={self.perception!r}: must be one of {PERCEPTIONS}")
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
-        if self.map_channels != MAP_CHANNELS:
-            raise ValueError(f"GNNConfig.map_channels={self.map_channels}: the env's map observations have "
-                             f"coverage_env.sim.MAP_CHANNELS = {MAP_CHANNELS} channels")
+            object.__setattr__(self, name, int(getattr(self, name)))
         for name in ("shift_scale", "offset_scale", "mass_scale"):
-            value = getattr(self, name)
-            if not is_real(value):
-                raise ValueError(f"GNNConfig.{name}={value!r}: must be a number")
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"GNNConfig.{name}={value!r}: must be finite and > 0")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, float(getattr(self, name)))
+        object.__setattr__(self, "area_offsets", bool(self.area_offsets))
 
     @classmethod
     def coveragecontrol(cls, **changes: Any) -> "GNNConfig":
