@@ -37,6 +37,17 @@ COMMANDS = {
 }
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's formatter that appends each option's default to its help, so that no help text
+    repeats it; a default of None, False or [] is not shown: the help says what leaving the option
+    out does."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or action.default == []:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the command line `argv` (default: ``sys.argv[1:]``). Bad arguments exit with argparse's
     one-line error (status 2); a refused dataset, checkpoint or setting (`ValueError`), a folder
@@ -50,7 +61,8 @@ def main(argv: list[str] | None = None) -> None:
     known, rest = parser.parse_known_args(argv)
     module_name, summary = COMMANDS[known.command]
     module = importlib.import_module(module_name)
-    command = argparse.ArgumentParser(prog=f"{parser.prog} {known.command}", description=summary)
+    command = argparse.ArgumentParser(prog=f"{parser.prog} {known.command}", description=summary,
+                                      formatter_class=DefaultsHelpFormatter)
     module.add_arguments(command)
     args = command.parse_args(rest, namespace=argparse.Namespace(command=known.command))
     with _refusals_in_one_line():

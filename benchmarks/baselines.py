@@ -19,7 +19,7 @@ from policies import ExpertPolicy, LloydPolicy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller (default 100)")
+    parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller")
     parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first, help="seed of the first episode")
     parser.add_argument("--out", type=output_folder, default=Path("runs/baselines"), help="output folder")
 

@@ -16,9 +16,10 @@ from policies import LloydPolicy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--spreads", type=nonnegative_float, nargs="+", default=[1.0, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0])
-    parser.add_argument("--trials", type=positive_int, default=100)
-    parser.add_argument("--first-seed", type=nonnegative_int, default=0)
+    parser.add_argument("--spreads", type=nonnegative_float, nargs="+", default=[1.0, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0],
+                        help="init_spread values to sweep")
+    parser.add_argument("--trials", type=positive_int, default=100, help="episodes per spread")
+    parser.add_argument("--first-seed", type=nonnegative_int, default=0, help="seed of the first episode")
     parser.add_argument("--out", type=output_file(".json"), default=None, help="optional JSON file for the sweep")
 
 

@@ -93,15 +93,15 @@ PUBLISHED = {"LPAC": 1.98, "DecentralizedCVT": 2.59, "CentralizedCVT": 2.52}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--worlds", type=positive_int, default=100, help="worlds in the test set (default 100)")
+    parser.add_argument("--worlds", type=positive_int, default=100, help="worlds in the test set")
     parser.add_argument("--first-seed", type=nonnegative_int, default=FIRST_TEST_SEED, help="seed of the first world")
-    parser.add_argument("--steps", type=positive_int, default=None, help="episode length (default: the task's 600)")
+    parser.add_argument("--steps", type=positive_int, default=None, help="episode length (when not given: the task's 600)")
     parser.add_argument("--params", choices=sorted(VARIANTS), default="parameters",
-                        help="'parameters': CoverageControl's Parameters() (the registered task, default); "
+                        help="'parameters': CoverageControl's Parameters() (the registered task); "
                              "'lpac': LPAC's released evaluation parameters (sigma 40-60, 1 unit per step)")
-    parser.add_argument("--batch", type=positive_int, default=10, help="worlds stepped together (default 10)")
+    parser.add_argument("--batch", type=positive_int, default=10, help="worlds stepped together")
     parser.add_argument("--test-set", type=output_folder, default=None,
-                        help="test-set folder (default OUT/test_set); written if missing, verified if present")
+                        help="test-set folder (when not given: OUT/test_set); written if missing, verified if present")
     parser.add_argument("--controllers", nargs="+", choices=sorted(CONTROLLERS), default=list(CONTROLLERS),
                         help="CVT controllers to run (the clairvoyant, the normalizer, always is; with --merge, those "
                              "OUT/results.json holds are kept)")
@@ -115,7 +115,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"transfer cases to run after the main evaluation, each into OUT/transfer/CASE, and the "
                              f"table OUT/transfer.md: {', '.join(TRANSFER)}")
     parser.add_argument("--transfer-worlds", type=positive_int, default=20,
-                        help="worlds in each transfer case's test set (default 20; seeds from --first-seed)")
+                        help="worlds in each transfer case's test set (seeds from --first-seed)")
     parser.add_argument("--transfer-only", action="store_true", help="run the --transfer cases, not the main evaluation")
     parser.add_argument("--out", type=output_folder, default=Path("runs/coveragecontrol"), help="output folder")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -93,10 +93,10 @@ def cost_by_unsensed_peaks(record: ExplorationRecord) -> list[dict[str, float]]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", default="paper-k2-dagger",
-                        help="a shipped GNN checkpoint name or path, or 'lloyd' or 'expert' (default paper-k2-dagger)")
+                        help="a shipped GNN checkpoint name or path, or 'lloyd' or 'expert'")
     parser.add_argument("--action-gain", type=positive_float, default=None,
-                        help="a GNN's action gain (default: the one stored in its checkpoint)")
-    parser.add_argument("--episodes", type=positive_int, default=1000, help="episodes (default 1000)")
+                        help="a GNN's action gain (when not given: the one stored in its checkpoint)")
+    parser.add_argument("--episodes", type=positive_int, default=1000, help="episodes")
     parser.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seed of the first episode")
     parser.add_argument("--out", type=output_file(".json"), default=None,
                         help="also write the printed figures to this JSON file")

@@ -40,11 +40,11 @@ from policies import ExpertPolicy, LloydPolicy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller (default 100)")
+    parser.add_argument("--trials", type=positive_int, default=100, help="episodes per controller")
     parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first, help="seed of the first episode")
     parser.add_argument("--out", type=output_folder, default=Path("runs/main"), help="output folder")
     parser.add_argument("--controllers", nargs="+", metavar="NAME", choices=CHECKPOINTS,
-                        help="the shipped GNNs to evaluate (default all); Lloyd and the expert always run")
+                        help="the shipped GNNs to evaluate (all when not given); Lloyd and the expert always run")
     parser.add_argument("--checkpoint", action="append", default=[], type=_named_checkpoint, metavar="NAME=PATH",
                         help="also evaluate this checkpoint as controller NAME (repeatable; split at the last '=')")
     parser.add_argument("--versus", metavar="NAME",

@@ -26,7 +26,7 @@ from policies import ExpertPolicy
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="repeats per figure (median reported)")
-    parser.add_argument("--only", nargs="*", default=None, help="names of the figures to run (default all)")
+    parser.add_argument("--only", nargs="*", default=None, help="names of the figures to run (all when not given)")
     parser.add_argument("--coveragecontrol-python", default=None, metavar="PYTHON",
                         help="the Python of an environment with coverage-control==1.3.1: adds the figures "
                              f"{', '.join(REFERENCE_FIGURES)} (benchmarks/coveragecontrol_speed.py)")

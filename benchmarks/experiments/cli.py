@@ -24,14 +24,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (f"{parser.description or 'The paper experiments'}. "
                           "See `python -m pydoc benchmarks.experiments` for the sizes of each mode.")
     parser.add_argument("--out", type=output_folder, default=None,
-                        help="output folder of this run (default runs/experiments, runs/experiments-quick with --quick)")
+                        help="output folder of this run (when not given: runs/experiments, runs/experiments-quick with --quick)")
     parser.add_argument("--models", type=output_folder, default=Path("runs/models"),
-                        help="model cache folder (default runs/models)")
+                        help="model cache folder")
     size = parser.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="20 trials and small training sets (all: <= 10 min)")
     size.add_argument("--tiny", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--trials", type=positive_int, default=None,
-                        help="episodes per controller and cell (default 100)")
+                        help="episodes per controller and cell (when not given: the mode's, 100 in the full mode)")
     parser.add_argument("--first-seed", type=nonnegative_int, default=TEST.first,
                         help="seed of the first evaluation episode")
     parser.add_argument("--no-shipped", action="store_true",
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the expert episodes per model")
     parser.add_argument("--epochs", type=positive_int, default=None, help="override the behaviour-cloning epochs")
     parser.add_argument("--workers", type=positive_int, default=None,
-                        help="data-generation processes (default: all cores)")
+                        help="data-generation processes (when not given: all cores)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
