@@ -287,3 +287,14 @@ def test_results_readme_names_every_quoted_file():
         for cited in cited_files(path.read_text()):
             relative = cited.relative_to(RESULTS)
             assert relative.parts[0] in listing, f"{relative} is quoted by {path.name} but not in results/README.md"
+
+
+def test_torch_is_pinned_once_at_the_checkpoints_version():
+    import json
+
+    pins = re.findall(r"^TORCH := torch==(\S+)$", (ROOT / "Makefile").read_text(), re.M)
+    assert len(pins) == 1
+    versions = {json.loads(path.read_text())["torch_version"].split("+")[0] for path in CHECKPOINTS.glob("*.json")}
+    assert versions == set(pins)
+    for path in [*DOCS, ROOT / "pyproject.toml", ROOT / ".ci" / "run"]:
+        assert "torch==" not in path.read_text(), f"{path.relative_to(ROOT)} repeats the torch pin"
