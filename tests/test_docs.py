@@ -254,17 +254,20 @@ def test_model_defaults_in_the_docs_are_the_code():
     assert geometry._LARGE_CONFIGURATION == 2**13 and "reaches 2¹³" in (ROOT / "docs" / "performance.md").read_text()
 
 
-def test_config_docstrings_name_the_channel_constant():
-    """Counts that code defines are named, not copied, in the docstrings that mention them."""
+def test_docstrings_name_the_code_facts_instead_of_copying_them():
+    """The channel count is named (`MAP_CHANNELS`), not written as a number, and CoverageEnv's
+    docstring points at CoverageConfig instead of listing its fields (a list that drifted)."""
+    from coverage_env.cli import field_docstrings as cli_docs
     from coverage_env.config import CoverageConfig
     from coverage_env.env import CoverageEnv
+    from coverage_env.sim import MAP_CHANNELS
 
-    assert "MAP_CHANNELS" in CoverageEnv.__doc__
-    source = (ROOT / "coverage_env" / "config.py").read_text()
-    assert "coverage_env.sim.MAP_CHANNELS` channels" in source
-    fields = {f.name for f in dataclasses.fields(CoverageConfig)}
-    assert fields  # CoverageEnv's docstring refers to CoverageConfig instead of listing the fields
-    assert "any `CoverageConfig`" in CoverageEnv.__doc__
+    doc = CoverageEnv.__doc__
+    assert "Box(MAP_CHANNELS, obs_map_size, obs_map_size)" in doc and f"Box({MAP_CHANNELS}," not in doc
+    obs_mode_doc = cli_docs(CoverageConfig)["obs_mode"]
+    assert "`coverage_env.sim.MAP_CHANNELS` channels" in obs_mode_doc and "four" not in obs_mode_doc
+    listed = [f.name for f in dataclasses.fields(CoverageConfig) if f"`{f.name}`, `" in doc]
+    assert len(listed) < 5, f"CoverageEnv's docstring lists CoverageConfig's fields again: {listed}"
 
 
 def test_reference_pages_are_short_and_carry_no_history():
