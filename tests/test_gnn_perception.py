@@ -120,7 +120,7 @@ def test_to_dict_of_the_paper_architecture_has_no_perception_keys_and_both_kinds
     assert set(GNNConfig(k_hops=1, area_offsets=True).to_dict()) == PAPER_KEYS
     assert not GNNConfig().takes_maps and GNNConfig().filter_inputs == GNNConfig().n_features == 3
     for config in (GNNConfig(), GNNConfig(k_hops=0, width=8, activation="tanh"), cnn_config(),
-                   cnn_config(k_hops=3, area_offsets=True, map_channels=2, cnn_features=5),
+                   cnn_config(k_hops=3, area_offsets=True, map_size=16, cnn_features=5),
                    GNNConfig(perception="cnn")):
         stored = json.loads(json.dumps(config.to_dict()))
         assert GNNConfig.from_dict(stored) == config

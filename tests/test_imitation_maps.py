@@ -23,7 +23,7 @@ SMALL_OPTIONS = ["--task", "coveragecontrol", "--obs-mode", "maps", "--width", "
                  "--comm-radius", "40", "--local-map-size", "48", "--max-speed", "3", "--max-cycles", "12",
                  "--obs-map-size", "8"]
 MODEL_OPTIONS = ["--perception", "cnn", "--map-size", "8", "--cnn-layers", "2", "--cnn-channels", "4",
-                 "--cnn-features", "8", "--k-hops", "2", "--edge-scale", "0.025", "--offset-scale", "0.1",
+                 "--cnn-features", "8", "--k-hops", "2", "--shift-scale", "0.025", "--offset-scale", "0.1",
                  "--mass-scale", "6"]
 
 
