@@ -543,6 +543,7 @@ def test_paper_config_json_is_unchanged_by_the_new_fields():
 
 
 # ------------------------------------------------------------------ the evaluation command
+@pytest.mark.slow
 def test_coveragecontrol_benchmark_writes_a_checksummed_test_set_and_its_tables(tmp_path):
     import argparse
     import json

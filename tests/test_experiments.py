@@ -36,6 +36,7 @@ def _tiny(command: str, out, models) -> list[str]:
     return [command, "--tiny", "--out", str(out), "--models", str(models), "--no-progress"]
 
 
+@pytest.mark.slow
 def test_all_in_tiny_mode_writes_every_figure_and_table_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     out, models = tmp_path / "run", tmp_path / "models"

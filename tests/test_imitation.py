@@ -87,6 +87,7 @@ def test_generation_with_other_settings_in_the_same_folder_is_refused(tmp_path):
         generate(tmp_path, SMALL.replace(n_robots=4), 1, shard_size=1, expert=EXPERT, workers=1, progress=False)
 
 
+@pytest.mark.slow
 def test_killed_generation_resumes_without_loss_or_duplicates(tmp_path):
     folder = tmp_path / "killed"
     episodes = 200  # written at 100-160 episodes/s here: the kill lands over a second before the end
@@ -111,6 +112,7 @@ def test_killed_generation_resumes_without_loss_or_duplicates(tmp_path):
     _same(resumed, load(clean))
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_data_as_the_local_one(tmp_path):
     pytest.importorskip("ray")
     generate(tmp_path / "local", SMALL, 4, shard_size=2, expert=EXPERT, workers=2, progress=False)

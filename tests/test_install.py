@@ -7,6 +7,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 CHECKS = textwrap.dedent(
@@ -56,6 +58,7 @@ CHECKS = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_the_env_installs_and_runs_without_torch_or_pygame(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)

@@ -63,6 +63,7 @@ def test_expert_keeps_the_best_run_by_reward_not_the_first():
     assert not_first > 0, "every plan kept run 0: the test would not tell best from first"
 
 
+@pytest.mark.slow
 def test_expert_reaches_its_plan_and_beats_lloyd_on_the_paper_config():
     config = CoverageConfig()
     seeds = range(500, 600)

@@ -244,6 +244,7 @@ def test_fuzz_batched_step(actions):
 _L_ROOM = CoverageConfig(domain=coverage_env.domain.l_shaped_room(4.0, 2.0), resolution=0.1, n_robots=4, n_peaks=2)
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(actions=arrays(np.float64, (3, 8), elements=VALUES), dtype=st.sampled_from([np.float32, np.float64]))
 def test_fuzz_vector_env_on_a_non_convex_room(actions, dtype):

@@ -40,6 +40,7 @@ def test_fold_gain_equals_policy_gain():
     assert torch.allclose(limit_speed(mu, 1.0), torch.tensor([[0.6, 0.8], [0.3, 0.4]]))
 
 
+@pytest.mark.slow
 def test_short_fine_tuning_improves_a_weakened_policy(tmp_path):
     """The area-offset model with its outputs scaled down to a tenth of its shipped gain (robots
     crawl): 8 PPO iterations of 32 episodes raise its validation J by a real margin."""
@@ -107,6 +108,7 @@ def _command(out: Path, *extra: str) -> list[str]:
             "--threads", "1", "--log", str(out.with_suffix(".csv")), *extra]
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_gives_the_uninterrupted_result(tmp_path):
     """A run killed (SIGKILL) after a few iterations and resumed with --resume ends with the weights
     of the same run in one go (here through the API, as the CLI builds it)."""
