@@ -88,7 +88,7 @@ CONTROLLERS = {"ClairvoyantCVT": ClairvoyantCVT, "CentralizedCVT": CentralizedCV
 VARIANTS = {"parameters": {}, "lpac": {"sigma_range": (40.0, 60.0), "max_speed": 1.0}}
 
 #: Mean cost over the horizon divided by the clairvoyant's, on CoverageControl's released
-#: environments (the independent reproduction of LPAC quoted in issue 14 of this project).
+#: environments (an independent reproduction of LPAC, Agarwal et al., 2024).
 PUBLISHED = {"LPAC": 1.98, "DecentralizedCVT": 2.59, "CentralizedCVT": 2.52}
 
 
@@ -449,7 +449,7 @@ def _markdown(results: dict[str, Any]) -> list[str]:
                      f"their run times then: {', '.join(results['reused'])}.")
     if results["published"]:
         notes.append("Published ratios: the independent reproduction of LPAC (Agarwal et al., 2024) on "
-                     "CoverageControl's released environments quoted in issue 14; these worlds are ours (same "
+                     "CoverageControl's released environments; these worlds are ours (same "
                      "generation parameters, our seeds), so the comparison is of the protocol, not the same worlds.")
     for note in notes:
         lines += ["", note]

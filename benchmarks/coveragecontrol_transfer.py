@@ -30,7 +30,7 @@ TRANSFER: dict[str, dict[str, Any]] = {
 }
 
 #: LPAC's mean cost over the horizon ÷ the clairvoyant's on a larger world than it was trained on
-#: (the independent reproduction of LPAC quoted in issue 15 of this project).
+#: (an independent reproduction of LPAC, Agarwal et al., 2024).
 LPAC_LARGER_WORLD = 5.22
 
 #: Row label of the untransferred evaluation in the table.
@@ -74,8 +74,7 @@ def write_transfer(table: dict[str, Any], out: Path) -> None:
              "(`transfer/<case>/test_set`) and its full result in `transfer/<case>/`; `base` is the unchanged "
              "evaluation (`results.json`).")
     lpac = (f"LPAC is reported to degrade to {LPAC_LARGER_WORLD} × the clairvoyant's mean cost over the horizon on a "
-            "larger world than it was trained on (the independent reproduction of LPAC quoted in issue 15 of this "
-            "project; LPAC is not run here).")
+            "larger world than it was trained on (an independent reproduction of LPAC; LPAC is not run here).")
     ratios = ("Mean cost over the horizon ÷ the clairvoyant's (ClairvoyantCVT, 1 by definition), per world, mean ± "
               "s.e. over the worlds:")
     lines = ["# Transfer: controllers on changed coverage_env/CoverageControl-v0 worlds", "", intro, "", ratios, "",
