@@ -21,7 +21,7 @@ COMMANDS = {
     "main": ("benchmarks.main", "the README's main job: the shipped GNNs vs Lloyd and the expert, "
              "with 95 % bootstrap intervals"),
     "baselines": ("benchmarks.baselines", "Lloyd vs the clairvoyant expert on the paper config"),
-    "perf": ("benchmarks.perf", "the performance figures the issues ask for, as medians"),
+    "perf": ("benchmarks.perf", "the performance figures of docs/performance.md, as medians"),
     "calibrate": ("benchmarks.calibrate", "sweep init_spread and report Lloyd's peaks covered at t = T"),
     "exploration": ("benchmarks.exploration", "where a controller's cost comes from (peaks never sensed, paths)"),
     "exp1": ("benchmarks.experiments",
@@ -39,6 +39,17 @@ COMMANDS = {
 }
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's formatter that appends each option's default to its help, so that no help text
+    repeats it; a default of None, False or [] is not shown: the help says what leaving the option
+    out does."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or action.default == []:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the command line `argv` (default: ``sys.argv[1:]``). Bad arguments exit with argparse's
     one-line error (status 2); a refused dataset, checkpoint or setting (`ValueError`), a folder
@@ -52,7 +63,8 @@ def main(argv: list[str] | None = None) -> None:
     known, rest = parser.parse_known_args(argv)
     module_name, summary = COMMANDS[known.command]
     module = importlib.import_module(module_name)
-    command = argparse.ArgumentParser(prog=f"{parser.prog} {known.command}", description=summary)
+    command = argparse.ArgumentParser(prog=f"{parser.prog} {known.command}", description=summary,
+                                      formatter_class=DefaultsHelpFormatter)
     module.add_arguments(command)
     args = command.parse_args(rest, namespace=argparse.Namespace(command=known.command))
     with _refusals_in_one_line():

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from coverage_env.config import CoverageConfig, is_real
+from coverage_env.config import CoverageConfig, check_fields, is_int, is_real
 from coverage_env.domain import Domain
 from imitation.augment import Symmetry, symmetries, world_symmetries
 from policies.gnn import CoverageGNN, GNNConfig, shift_operator
@@ -68,17 +68,15 @@ class TrainConfig:
 without those symmetries is refused (`symmetries`)."""
 
     def __post_init__(self) -> None:
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"TrainConfig.schedule={self.schedule!r}: must be one of {SCHEDULES}")
-        if self.augment not in AUGMENTATIONS:
-            raise ValueError(f"TrainConfig.augment={self.augment!r}: must be one of {tuple(AUGMENTATIONS)}")
-        for name, valid, rule in (("epochs", self.epochs >= 1, ">= 1"), ("batch_size", self.batch_size >= 1, ">= 1"),
-                                  ("lr", is_real(self.lr) and 0 < self.lr < math.inf, "a finite number > 0"),
-                                  ("weight_decay", is_real(self.weight_decay) and 0 <= self.weight_decay < math.inf,
-                                   "a finite number >= 0"),
-                                  ("val_fraction", 0 <= self.val_fraction < 1, "in [0, 1)")):
-            if not valid:
-                raise ValueError(f"TrainConfig.{name}={getattr(self, name)!r}: must be {rule}")
+        check_fields(self, {
+            "schedule": (lambda v: v in SCHEDULES, f"must be one of {SCHEDULES}"),
+            "augment": (lambda v: v in AUGMENTATIONS, f"must be one of {tuple(AUGMENTATIONS)}"),
+            "epochs": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+            "batch_size": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+            "lr": (lambda v: is_real(v) and 0 < v < math.inf, "must be a finite number > 0"),
+            "weight_decay": (lambda v: is_real(v) and 0 <= v < math.inf, "must be a finite number >= 0"),
+            "val_fraction": (lambda v: is_real(v) and 0 <= v < 1, "must be in [0, 1)"),
+        })
 
     def symmetries(self, env_config: CoverageConfig | None) -> list[Symmetry]:
         """The symmetries `augment` draws from, refused (`ValueError` naming one the world lacks)
@@ -151,7 +149,7 @@ def tensors(data: dict[str, np.ndarray], model_config: GNNConfig) -> Samples:
     """
     e, t, n = data["features"].shape[:3]
     features = data["features"]
-    area_offsets, edge_scale = model_config.area_offsets, model_config.edge_scale
+    area_offsets, shift_scale = model_config.area_offsets, model_config.shift_scale
     if area_offsets and "area_offsets" not in data:
         raise ValueError("this GNN takes area offsets, but the data has none: add them with "
                          "imitation.dataset.with_area_offsets(data, env_config)")
@@ -172,7 +170,7 @@ def tensors(data: dict[str, np.ndarray], model_config: GNNConfig) -> Samples:
     shift = torch.empty(e * t, n, n)
     for begin in range(0, e * t, _SHIFT_CHUNK):
         end = begin + _SHIFT_CHUNK
-        shift[begin:end] = shift_operator(adjacency[begin:end], positions[begin:end], edge_scale)
+        shift[begin:end] = shift_operator(adjacency[begin:end], positions[begin:end], shift_scale)
     labels = torch.from_numpy(data["actions"].reshape(e * t, n, 2).astype(np.float32))
     maps = None
     if model_config.takes_maps:

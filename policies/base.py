@@ -1,9 +1,9 @@
 """The one protocol every controller follows.
 
 A policy is used in two ways, which give the same actions for the same state, bit for bit, and so
-the same episode for the same seed, whatever the number of environments batched together and
-torch's thread count (except where one environment alone is so large, N x raster rows >= 2**18, that
-`coverage_env.geometry` sums its rows over numba's threads, in another order than in a batch):
+the same episode for the same seed, whatever the number of environments batched together and the
+thread counts of torch and numba (`coverage_env.geometry` computes each robot on one thread, in
+the serial order, also where it spreads one large configuration's robots over the threads):
 
 * the plain PettingZoo loop::
 
@@ -29,7 +29,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from coverage_env.sim import CoverageSim, clip_speed
+from coverage_env.sim import CoverageSim
 
 
 @runtime_checkable
@@ -56,7 +56,3 @@ def features_of(observation: Any) -> np.ndarray:
     return np.asarray(observation)
 
 
-def limit_speed(actions: np.ndarray, max_speed: float) -> np.ndarray:
-    """Actions (..., 2) scaled down to norm `max_speed` as the simulator does
-    (`coverage_env.sim.clip_speed`, in float64), then cast to the action space's float32."""
-    return clip_speed(np.asarray(actions, dtype=np.float64), max_speed).astype(np.float32)

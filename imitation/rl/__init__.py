@@ -6,9 +6,9 @@ imitation checkpoint (docs/rl.md; the algorithm is `imitation.rl.ppo`'s docstrin
 """
 
 from imitation.rl.config import RLConfig
-from imitation.rl.networks import GNNActorNet, StateCritic, fold_gain, speed_limited
+from imitation.rl.networks import GNNActorNet, StateCritic, fold_gain, limit_speed
 from imitation.rl.ppo import RLResult, train_ppo
 from imitation.rl.records import BUDGET, learning_curve, read_state, rl_metadata, run_record
 
 __all__ = ["BUDGET", "GNNActorNet", "RLConfig", "RLResult", "StateCritic", "fold_gain", "learning_curve",
-           "read_state", "rl_metadata", "run_record", "speed_limited", "train_ppo"]
+           "read_state", "rl_metadata", "run_record", "limit_speed", "train_ppo"]

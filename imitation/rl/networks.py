@@ -17,22 +17,22 @@ from policies.gnn import CoverageGNN, shift_operator
 GROUP = "robot"
 
 
-def speed_limited(mu: torch.Tensor, max_speed: float) -> torch.Tensor:
-    """μ scaled down to norm `max_speed` where longer (`policies.base.limit_speed` in torch)."""
+def limit_speed(mu: torch.Tensor, max_speed: float) -> torch.Tensor:
+    """μ scaled down to norm `max_speed` where longer: the speed law (`coverage_env.sim.limit_speed`) in torch."""
     norm = torch.linalg.vector_norm(mu, dim=-1, keepdim=True)
     return mu * torch.clamp(max_speed / norm.clamp_min(1e-12), max=1.0)
 
 
 class GNNActorNet(nn.Module):
     """CoverageGNN -> (loc, scale) of the Gaussian over every robot's action; any leading dims.
-    `edge_scale` is the edge constant of the env it acts on (default: the model's own C; see
-    `policies.gnn.policy.relative_edge_scale`)."""
+    `shift_scale` is the shift-operator constant of the env it acts on (default: the model's own C; see
+    `policies.gnn.policy.relative_shift_scale`)."""
 
-    def __init__(self, model: CoverageGNN, max_speed: float, init_std: float, edge_scale: float | None = None) -> None:
+    def __init__(self, model: CoverageGNN, max_speed: float, init_std: float, shift_scale: float | None = None) -> None:
         super().__init__()
         self.gnn = model
         self.max_speed = float(max_speed)
-        self.edge_scale = model.config.edge_scale if edge_scale is None else float(edge_scale)
+        self.shift_scale = model.config.shift_scale if shift_scale is None else float(shift_scale)
         self.log_std = nn.Parameter(torch.full((2,), math.log(init_std)))
 
     def forward(self, observation, *rest):
@@ -44,8 +44,8 @@ class GNNActorNet(nn.Module):
             x = observation
         lead, n = x.shape[:-2], x.shape[-2]
         x = x.reshape(-1, n, x.shape[-1])
-        shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.edge_scale, x.dtype)
-        loc = speed_limited(self.gnn(x, shift), self.max_speed).reshape(*lead, n, 2)
+        shift = shift_operator(adjacency.reshape(-1, n, n), positions.reshape(-1, n, 2), self.shift_scale, x.dtype)
+        loc = limit_speed(self.gnn(x, shift), self.max_speed).reshape(*lead, n, 2)
         scale = self.log_std.exp().expand_as(loc)
         return loc, scale
 
@@ -79,13 +79,13 @@ def fold_gain(model: CoverageGNN, gain: float) -> CoverageGNN:
     return folded
 
 
-def actor_and_critic(model: CoverageGNN, env: Any, config: RLConfig, edge_scale: float):
+def actor_and_critic(model: CoverageGNN, env: Any, config: RLConfig, shift_scale: float):
     from tensordict.nn import TensorDictModule
     from torchrl.modules import IndependentNormal, ProbabilisticActor
 
     keys = [(GROUP, "observation")] + ([(GROUP, "area_offsets")] if model.config.area_offsets else [])
     keys += ["adjacency", "positions"]
-    net = GNNActorNet(model, env.max_speed, config.init_std, edge_scale)
+    net = GNNActorNet(model, env.max_speed, config.init_std, shift_scale)
     module = TensorDictModule(net, in_keys=keys, out_keys=[(GROUP, "loc"), (GROUP, "scale")])
     actor = ProbabilisticActor(module, in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "action")],
                                distribution_class=IndependentNormal, return_log_prob=True,

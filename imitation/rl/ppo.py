@@ -86,7 +86,7 @@ from imitation.rl.records import (
 )
 from imitation.train import TrainingDiverged, final_reward, nonfinite_parameters, tensorboard_writer
 from policies.gnn import CoverageGNN, GNNPolicy
-from policies.gnn.policy import relative_edge_scale
+from policies.gnn.policy import relative_shift_scale
 
 
 @dataclass
@@ -149,14 +149,14 @@ def train_ppo(
     if config.threads is not None:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
-    edge_scale = relative_edge_scale(model.config.edge_scale, edge_radius, env_config)
+    shift_scale = relative_shift_scale(model.config.shift_scale, edge_radius, env_config)
     env_config = env_config.replace(reward_mode=config.reward_mode, reward_scale=1.0)  # RLConfig.reward_scale scales
     env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
                              robot_rewards=config.credit == "robot", group=GROUP)
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)
-    net, actor, critic_net, critic = actor_and_critic(model, env, config, edge_scale)
+    net, actor, critic_net, critic = actor_and_critic(model, env, config, shift_scale)
     loss_module = ClipPPOLoss(actor, critic, clip_epsilon=config.clip_epsilon, entropy_bonus=config.entropy_coef > 0,
                               entropy_coeff=config.entropy_coef, critic_coeff=config.critic_coef,
                               loss_critic_type="l2", normalize_advantage=True, functional=False)
@@ -166,7 +166,7 @@ def train_ppo(
     loss_module.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda)
     gae = loss_module.value_estimator
     actor_keys = actor.module[0].in_keys
-    initial_net = GNNActorNet(initial, env.max_speed, 1.0, edge_scale)
+    initial_net = GNNActorNet(initial, env.max_speed, 1.0, shift_scale)
     actor_opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     critic_opt = torch.optim.Adam(critic_net.parameters(), lr=config.critic_lr)
 

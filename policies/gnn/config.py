@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from coverage_env.config import is_int, is_real
+from coverage_env.config import CoverageConfig, check_fields, is_int, is_real
+from coverage_env.sim import MAP_CHANNELS
 from coverage_env.extras import require
 
 torch = require("torch")
@@ -27,8 +28,10 @@ N_ACTIONS = 2
 PERCEPTIONS = ("none", "cnn")
 _PERCEPTION_SIZES = ("map_channels", "map_size", "cnn_layers", "cnn_channels", "cnn_features")
 #: The field values of `GNNConfig.coveragecontrol` (the others are the defaults).
-COVERAGECONTROL = {"perception": "cnn", "k_hops": 3, "layers": 3, "edge_scale": 1 / 128, "offset_scale": 1 / 64,
+COVERAGECONTROL = {"perception": "cnn", "k_hops": 3, "layers": 3, "shift_scale": 1 / 128, "offset_scale": 1 / 64,
                    "mass_scale": 32.0}
+#: Former field names still read by `GNNConfig.from_dict` (the shipped checkpoints' metadata).
+LEGACY_NAMES = {"edge_scale": "shift_scale"}
 
 
 @dataclass(frozen=True)
@@ -55,11 +58,12 @@ class GNNConfig:
     """Pointwise nonlinearity σ after every graph convolution and inside the decoder:
     "relu", "tanh" or "leaky_relu" (negative slope 0.01)."""
 
-    edge_scale: float = 0.1
-    """Edge-weight constant C in S_ij = C ||p_i - p_j||. The paper only says "a suitably chosen
-    normalization constant"; the env's graph uses sqrt(N / area) (0.5 for the paper config), but with
-    that C the entries of S² grow large and training spiked in a prototype, while C = 0.1 trained
-    stably. The model always uses this C, whatever `CoverageConfig.edge_scale` says."""
+    shift_scale: float = 0.1
+    """Constant C of the graph shift operator S_ij = C ||p_i - p_j||. The paper only says "a suitably
+    chosen normalization constant". The model always uses this C; the env's own edge weights
+    (`CoverageConfig.edge_scale`, `CoverageSim.edge_scale`: sqrt(N / area) by default) are for
+    `graph()` only. Checkpoints written before the field had this name store it as
+    ``"edge_scale"`` (`LEGACY_NAMES`)."""
 
     offset_scale: float = 0.5
     """Fixed factor applied to the offset features p - c before the first layer. Default 1 / r for
@@ -82,11 +86,12 @@ class GNNConfig:
     appended to the scaled features as the first layer's input. The five fields below apply to
     "cnn" only."""
 
-    map_channels: int = 5
-    """Channels C of the map observation (`coverage_env.sim.MAP_CHANNELS`)."""
+    map_channels: int = MAP_CHANNELS
+    """Channels C of the map observation; must be `coverage_env.sim.MAP_CHANNELS`, what the env gives."""
 
-    map_size: int = 32
-    """Side S of the map observation (``CoverageConfig.obs_map_size``)."""
+    map_size: int = next(f.default for f in dataclasses.fields(CoverageConfig) if f.name == "obs_map_size")
+    """Side S of the map observation; the default is ``CoverageConfig.obs_map_size``'s, and
+    `GNNPolicy` refuses an env whose ``obs_map_size`` differs."""
 
     cnn_layers: int = 3
     """Stride-2 convolutions of the encoder (each halves the side)."""
@@ -113,30 +118,23 @@ class GNNConfig:
         return self.n_features + self.cnn_features * self.takes_maps
 
     def __post_init__(self) -> None:
+        positive = (lambda v: is_int(v) and v >= 1, "must be an integer >= 1")
+        scale = (lambda v: is_real(v) and math.isfinite(v) and v > 0, "must be a finite number > 0")
+        check_fields(self, {
+            "k_hops": (lambda v: is_int(v) and v >= 0, "must be an integer >= 0 (the paper uses 0, 1 or 2)"),
+            **{name: positive for name in ("layers", "width", "mlp_hidden", *_PERCEPTION_SIZES)},
+            "area_offsets": (lambda v: isinstance(v, (bool, np.bool_)), "must be True or False"),
+            "perception": (lambda v: v in PERCEPTIONS, f"must be one of {PERCEPTIONS}"),
+            "activation": (lambda v: v in ACTIVATIONS, f"must be one of {sorted(ACTIVATIONS)}"),
+            "map_channels": (lambda v: v == MAP_CHANNELS,
+                             f"the env's map observations have coverage_env.sim.MAP_CHANNELS = {MAP_CHANNELS} channels"),
+            **{name: scale for name in ("shift_scale", "offset_scale", "mass_scale")},
+        })
         for name in ("k_hops", "layers", "width", "mlp_hidden", *_PERCEPTION_SIZES):
-            value = getattr(self, name)
-            if not is_int(value):
-                raise ValueError(f"GNNConfig.{name}={value!r}: must be an integer")
-            object.__setattr__(self, name, int(value))
-        if self.k_hops < 0:
-            raise ValueError(f"GNNConfig.k_hops={self.k_hops}: must be >= 0 (the paper uses 0, 1 or 2)")
-        for name in ("layers", "width", "mlp_hidden", *_PERCEPTION_SIZES):
-            if getattr(self, name) < 1:
-                raise ValueError(f"GNNConfig.{name}={getattr(self, name)}: must be >= 1")
-        if not isinstance(self.area_offsets, (bool, np.bool_)):
-            raise ValueError(f"GNNConfig.area_offsets={self.area_offsets!r}: must be True or False")
+            object.__setattr__(self, name, int(getattr(self, name)))
+        for name in ("shift_scale", "offset_scale", "mass_scale"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "area_offsets", bool(self.area_offsets))
-        if self.perception not in PERCEPTIONS:
-            raise ValueError(f"GNNConfig.perception={self.perception!r}: must be one of {PERCEPTIONS}")
-        if self.activation not in ACTIVATIONS:
-            raise ValueError(f"GNNConfig.activation={self.activation!r}: must be one of {sorted(ACTIVATIONS)}")
-        for name in ("edge_scale", "offset_scale", "mass_scale"):
-            value = getattr(self, name)
-            if not is_real(value):
-                raise ValueError(f"GNNConfig.{name}={value!r}: must be a number")
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"GNNConfig.{name}={value!r}: must be finite and > 0")
-            object.__setattr__(self, name, float(value))
 
     @classmethod
     def coveragecontrol(cls, **changes: Any) -> "GNNConfig":
@@ -158,7 +156,12 @@ class GNNConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "GNNConfig":
-        """Inverse of `to_dict`; an unknown key raises `ValueError`."""
+        """Inverse of `to_dict`; a key of `LEGACY_NAMES` is read as its new name; an unknown key
+        raises `ValueError`."""
+        for old, new in LEGACY_NAMES.items():
+            if old in data and new in data:
+                raise ValueError(f"GNNConfig: both {old!r} and its new name {new!r} given")
+        data = {LEGACY_NAMES.get(key, key): value for key, value in data.items()}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:

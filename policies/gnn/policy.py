@@ -12,7 +12,8 @@ import numpy as np
 
 from coverage_env.config import is_real
 from coverage_env.extras import require
-from policies.base import features_of, limit_speed
+from coverage_env.sim import limit_speed
+from policies.base import features_of
 from policies.gnn import checkpoint
 from policies.gnn.config import N_FEATURES
 from policies.gnn.model import (
@@ -57,7 +58,7 @@ class GNNPolicy:
 
     `edge_radius` (default None) makes the edge weights relative to the communication range: on
     an env whose ``comm_radius`` is R the policy uses C · edge_radius / R in place of the model's C
-    (``config.edge_scale``), so S_ij = C · edge_radius · d_ij / R, as it was at training on
+    (``config.shift_scale``), so S_ij = C · edge_radius · d_ij / R, as it was at training on
     R = edge_radius. A checkpoint's ``metadata["edge_radius"]`` is adopted as the gain is.
     Without it a model trained on one radius sees edge weights and neighbour counts grow together
     on a larger one.
@@ -76,7 +77,7 @@ class GNNPolicy:
             if not (is_real(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}={value!r}: must be a finite number > 0")
         self.edge_radius = None if edge_radius is None else float(edge_radius)
-        self.edge_scale = model.config.edge_scale  # C, until reset tells the communication range
+        self.shift_scale = model.config.shift_scale  # C, until reset tells the communication range
         self.model = model  # no mode-dependent layers: train/eval mode is irrelevant
         self.communication = model.communication if communication is None else bool(communication)
         self.action_gain = float(action_gain)
@@ -139,18 +140,23 @@ class GNNPolicy:
         self.agents = list(env.possible_agents)
         config = _config_of(env)
         self.max_speed = math.inf if config is None else float(config.max_speed)
-        self._set_edge_scale(config)
+        self._set_shift_scale(config)
         self._env = env if self.model.config.area_offsets else None
 
     def reset_batch(self, sim: Any) -> None:
         """Remember the speed limit of the robots of `sim` (a `CoverageSim`) and its
         communication range (for `edge_radius`)."""
         self.max_speed = float(sim.config.max_speed)
-        self._set_edge_scale(sim.config)
+        self._set_shift_scale(sim.config)
 
-    def _set_edge_scale(self, config: Any) -> None:
-        """C for an env of `config` (`relative_edge_scale`)."""
-        self.edge_scale = relative_edge_scale(self.model.config.edge_scale, self.edge_radius, config)
+    def _set_shift_scale(self, config: Any) -> None:
+        """C for an env of `config` (`relative_shift_scale`). Refuses an env whose map observations
+        are not the model's size."""
+        size = getattr(config, "obs_map_size", None)
+        if self.model.config.takes_maps and size is not None and size != self.model.config.map_size:
+            raise ValueError(f"this GNN reads {self.model.config.map_size}x{self.model.config.map_size} maps "
+                             f"(GNNConfig.map_size), but the env's obs_map_size is {size}")
+        self.shift_scale = relative_shift_scale(self.model.config.shift_scale, self.edge_radius, config)
 
     def act(self, observations: Mapping[str, Any], infos: Mapping[str, Mapping[str, Any]]) -> dict[str, np.ndarray]:
         agents = list(observations)
@@ -178,7 +184,7 @@ class GNNPolicy:
             keep = [k for k, name in enumerate(names) if name in observations]  # messages only from live robots
             neighbours[i] = [index[names[k]] for k in keep]
             displacements[i] = disp[keep]
-        shift = shift_operator_from_neighbours(neighbours, displacements, self.edge_scale, torch.float64)
+        shift = shift_operator_from_neighbours(neighbours, displacements, self.shift_scale, torch.float64)
         maps = None
         if self.model.config.takes_maps:
             if not all(isinstance(observations[a], Mapping) and "maps" in observations[a] for a in agents):
@@ -213,7 +219,7 @@ class GNNPolicy:
                              else "this GNN has no perception: it takes no maps")
         features = torch.as_tensor(features)
         unbatched = features.dim() == 2
-        shift = shift_operator(adjacency, positions, self.edge_scale, torch.float64)
+        shift = shift_operator(adjacency, positions, self.shift_scale, torch.float64)
         if unbatched:
             features, shift = features[None], shift[None]
             maps = None if maps is None else np.asarray(maps)[None]
@@ -232,7 +238,7 @@ class GNNPolicy:
             out = model(x, shift.to(device, torch.float64), communication=self.communication, per_graph=True,
                         maps=maps)
         out = out.cpu().numpy() * self.action_gain
-        return limit_speed(out, self.max_speed)
+        return limit_speed(out, self.max_speed, np.float32)
 
     def _float64_model(self) -> CoverageGNN:
         """The float64 copy of `model`, remade when a parameter was replaced or changed in place
@@ -243,17 +249,17 @@ class GNNPolicy:
         return self._float64[1]
 
 
-def relative_edge_scale(edge_scale: float, edge_radius: float | None, config: Any) -> float:
-    """The edge constant a model of constant `edge_scale` (C) uses on an env of `config`: C, or
-    with `edge_radius` C · edge_radius / comm_radius; `ValueError` for an `edge_radius` on an env
-    of infinite range."""
+def relative_shift_scale(shift_scale: float, edge_radius: float | None, config: Any) -> float:
+    """The shift-operator constant a model of constant `shift_scale` (C) uses on an env of
+    `config`: C, or with `edge_radius` C · edge_radius / comm_radius; `ValueError` for an
+    `edge_radius` on an env of infinite range."""
     if edge_radius is None:
-        return edge_scale
+        return shift_scale
     radius = getattr(config, "comm_radius", math.inf)
     if not math.isfinite(radius):
         raise ValueError(f"this GNN's edge weights are relative to the communication range (edge_radius="
                          f"{edge_radius}), but the env's comm_radius is {radius}")
-    return edge_scale * edge_radius / radius
+    return shift_scale * edge_radius / radius
 
 
 def _config_of(env: Any) -> Any:
