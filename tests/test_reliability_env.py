@@ -342,7 +342,7 @@ def test_the_torchrl_env_refuses_non_real_actions(dtype):
     env = _torchrl_env(num_envs=2)
     td = env.reset()
     before = _everything(env.sim)
-    td["robots", "action"] = torch.ones(2, 10, 2, dtype=getattr(torch, dtype))
+    td[env.group, "action"] = torch.ones(2, 10, 2, dtype=getattr(torch, dtype))
     with pytest.raises(ValueError, match=f"actions must be real numbers .* of {dtype}"):
         env.step(td)
     assert _everything(env.sim) == before
