@@ -5,12 +5,17 @@ environments.
 Algorithm (docs/design.md, "The kernel"):
 
 1. For each robot i, clip a large box (the domain's bounds grown by 100 diameters) by the bisector
-   half-planes {q : (p_j - p_i) · (q - (p_i + p_j) / 2) <= 0} of every other robot j. The cell that
-   remains is i's Voronoi cell; the robots j whose bisector contributes an edge of positive length
-   are i's Voronoi neighbours, i.e. its Delaunay neighbours (up to that distance). Clipping the
-   cell again by the domain's bounds gives its extent in x and the few bisectors that bound it
-   inside the domain. Without the graph (``graph=False``) the box is the domain's bounds, so the
-   clipping stops after the nearest few robots.
+   half-planes {q : (p_j - p_i) · (q - (p_i + p_j) / 2) <= 0} of the other robots j, nearest
+   first (ties by index), until the next robot is beyond twice the cell's reach (the distance
+   from p_i to its farthest vertex): no farther bisector can cut it. The robots come from a
+   uniform grid over the configuration (cells of about the mean spacing, built once per
+   configuration), walked in rings around p_i and ordered by a heap, so a robot only looks at
+   the robots near its cell. The cell that remains is i's Voronoi cell; the robots j whose
+   bisector contributes an edge of positive length are i's Voronoi neighbours, i.e. its
+   Delaunay neighbours (up to that distance). Clipping the cell again by the domain's bounds
+   gives its extent in x and the few bisectors that bound it inside the domain. Without the
+   graph (``graph=False``) the box is the domain's bounds, so the clipping stops after the
+   nearest few robots.
 2. The cell (optionally ∩ the disk of radius r around p_i) is convex, so it meets each raster row
    (fixed x = x_k, the pixel row's centre) in one interval [a, b]: every active bisector bounds y
    from one side and the disk adds its chord. The integrals of φ, yφ and y²φ over [a, b] are two
@@ -34,8 +39,9 @@ shared tables' integrals over the explored runs inside it plus u times the close
 the rest, so no per-robot tables are built. `explored_moments` also builds CoverageControl's local
 cell (the robots within a communication range, clipped to a window around the robot).
 
-Cost per configuration: O(N² · degree) for the clipping plus O(Σ_i rows_i · degree_i) for the
-integrals, independent of the raster's extent along y.
+Cost per configuration: O(N log N) to bucket the robots, O(Σ_i candidates_i · log + degree_i²) for
+the clipping (candidates_i: the robots within twice cell i's reach) plus O(Σ_i rows_i · degree_i)
+for the integrals, independent of the raster's extent along y. Scratch memory is O(N) per thread.
 
 Degenerate inputs are part of the contract. N = 1 gives one cell, the whole domain. Collinear
 robots give strip cells. Coincident robots share a position: the lower index owns the cell and the
@@ -79,8 +85,6 @@ _NEGLIGIBLE = 1e-12
 _LARGE_CONFIGURATION = 2**13
 # Batches of at least this many configurations spread the configurations over the threads.
 _BATCH_THREADS = 4
-# Teams up to this size sort their neighbours by insertion.
-_INSERTION_SORT_MAX = 128
 # Whether `_start_threads` has run.
 _threads_started = False
 
@@ -376,36 +380,177 @@ def _row_integrals(table, k, y, y0, h, inv_h, last):
 
 @numba.njit(cache=True)
 def _owners(p):
-    """For every robot, the lowest index at exactly the same position."""
+    """For every robot, the lowest index at exactly the same position (a stable sort by x, then
+    by y within each run of equal x)."""
     n = p.shape[0]
     owner = np.arange(n)
-    for i in range(n):
-        for j in range(i):
-            if p[j, 0] == p[i, 0] and p[j, 1] == p[i, 1]:
-                owner[i] = owner[j]
-                break
+    by_x = np.argsort(p[:, 0], kind="mergesort")
+    a = 0
+    while a < n:
+        b = a + 1
+        while b < n and p[by_x[b], 0] == p[by_x[a], 0]:
+            b += 1
+        if b - a > 1:
+            run = by_x[a:b]
+            run = run[np.argsort(p[run, 1], kind="mergesort")]
+            for c in range(1, b - a):
+                if p[run[c], 1] == p[run[c - 1], 1]:
+                    owner[run[c]] = owner[run[c - 1]]
+        a = b
     return owner
 
 
 @numba.njit(cache=True)
-def _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency):
+def _grid(p):
+    """Bucket the robots `p` (N, 2) of one configuration in a uniform grid over their bounding
+    box, of square cells about the mean spacing: (x0, y0, side, columns, rows, starts, members);
+    the robots of cell c = column · rows + row are ``members[starts[c]:starts[c + 1]]``, by
+    increasing index. Its cells number at most 3N + 1."""
+    n = p.shape[0]
+    x_low = x_high = p[0, 0]
+    y_low = y_high = p[0, 1]
+    for j in range(1, n):
+        x_low = min(x_low, p[j, 0])
+        x_high = max(x_high, p[j, 0])
+        y_low = min(y_low, p[j, 1])
+        y_high = max(y_high, p[j, 1])
+    width = x_high - x_low
+    height = y_high - y_low
+    side = max(np.sqrt(width * height / n), max(width, height) / n)
+    if not side > 0.0:  # all robots at one position
+        side = 1.0
+    columns = int(width / side) + 1
+    rows = int(height / side) + 1
+    starts = np.zeros(columns * rows + 1, dtype=np.int64)
+    cells = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        cells[j] = _grid_column(p[j, 0], x_low, side, columns) * rows + _grid_column(p[j, 1], y_low, side, rows)
+        starts[cells[j] + 1] += 1
+    for c in range(columns * rows):
+        starts[c + 1] += starts[c]
+    members = np.empty(n, dtype=np.int64)
+    filled = starts[:-1].copy()
+    for j in range(n):
+        members[filled[cells[j]]] = j
+        filled[cells[j]] += 1
+    return x_low, y_low, side, columns, rows, starts, members
+
+
+@numba.njit(cache=True, inline="always")
+def _grid_column(value, low, side, columns):
+    """The grid column (or row) of a coordinate."""
+    return min(int((value - low) / side), columns - 1)
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_before(d, j, e, k):
+    """Whether candidate (d, j) comes before (e, k): nearer, or as near with a lower index."""
+    return d < e or (d == e and j < k)
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_push(keys, values, size, d, j):
+    """Add (d, j) to the binary min-heap keys[:size], values[:size]; returns the new size."""
+    c = size
+    while c > 0:
+        parent = (c - 1) >> 1
+        if not _heap_before(d, j, keys[parent], values[parent]):
+            break
+        keys[c] = keys[parent]
+        values[c] = values[parent]
+        c = parent
+    keys[c] = d
+    values[c] = j
+    return size + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _heap_pop(keys, values, size):
+    """Remove the first candidate of the heap (its keys[0], values[0]); returns the new size."""
+    size -= 1
+    d = keys[size]
+    j = values[size]
+    c = 0
+    while True:
+        child = 2 * c + 1
+        if child >= size:
+            break
+        if child + 1 < size and _heap_before(keys[child + 1], values[child + 1], keys[child], values[child]):
+            child += 1
+        if not _heap_before(keys[child], values[child], d, j):
+            break
+        keys[c] = keys[child]
+        values[c] = values[child]
+        c = child
+    keys[c] = d
+    values[c] = j
+    return size
+
+
+@numba.njit(cache=True)
+def _gather_ring(grid, p, px, py, cx, cy, ring, keys, values, size):
+    """Push the robots of the grid cells at Chebyshev distance `ring` from cell (cx, cy) onto the
+    heap, keyed by squared distance to (px, py); returns the heap's size."""
+    rows = grid[4]
+    for gx in range(max(0, cx - ring), min(grid[3] - 1, cx + ring) + 1):
+        if gx == cx - ring or gx == cx + ring:
+            for gy in range(max(0, cy - ring), min(rows - 1, cy + ring) + 1):
+                size = _push_cell(grid, p, px, py, gx * rows + gy, keys, values, size)
+        else:
+            if cy - ring >= 0:
+                size = _push_cell(grid, p, px, py, gx * rows + cy - ring, keys, values, size)
+            if cy + ring < rows:
+                size = _push_cell(grid, p, px, py, gx * rows + cy + ring, keys, values, size)
+    return size
+
+
+@numba.njit(cache=True, inline="always")
+def _push_cell(grid, p, px, py, c, keys, values, size):
+    """Push the robots of grid cell c onto the heap; returns its size."""
+    starts, members = grid[5], grid[6]
+    for a in range(starts[c], starts[c + 1]):
+        j = members[a]
+        size = _heap_push(keys, values, size, (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2, j)
+    return size
+
+
+@numba.njit(cache=True, inline="always")
+def _ring_limit(ring, last_ring, side, slack):
+    """The squared distance below which every candidate has been gathered once the rings up to
+    `ring` are (robots of farther cells are more than ring · side away)."""
+    if ring >= last_ring:
+        return np.inf
+    reach = ring * side - slack
+    return reach * reach if reach > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=np.inf):
     """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`, with `graph`), the rows
     it may span and the bisectors bounding it inside `box` = (x0, y0, x1, y1), the bounds of the
-    `nx` raster rows. `work` is its scratch (`_cell_workspace`); `cells` (`_cell_arrays`) receives
-    the result: a bisector bounding y from below goes to `lower`, one bounding it from above to
-    `upper`, each as its midpoint and dx/dy for (dx, dy) = p_j - p_i; a vertical one (dy = 0)
-    narrows the rows instead."""
+    `nx` raster rows. The other robots come nearest-first (ties by index) from `grid` (`_grid` of
+    `p`), only those at squared distance below `known`; the clipping stops at the first one
+    beyond twice the cell's reach. `work` is its scratch (`_cell_workspace`); `bounds`
+    (`_cell_bounds`, reset) receives the result: a bisector bounding y from below goes to the
+    lower ones, one bounding it from above to the upper ones, each as its midpoint and dx/dy for
+    (dx, dy) = p_j - p_i; a vertical one (dy = 0) narrows the rows instead."""
     x0, y0, x1, y1 = box
-    distance, order, ax_, ay_, at_, bx_, by_, bt_ = work
-    k_low, k_high, lower, n_lower, upper, n_upper = cells
-    n = p.shape[0]
+    keys, values, ax_, ay_, at_, bx_, by_, bt_ = work
+    rows, lower, upper, counts = bounds
     margin = _MARGIN_DIAMETERS * np.hypot(x1 - x0, y1 - y0) if graph else 0.0
     tolerance = _EDGE_TOLERANCE * (x1 - x0 + y1 - y0)
     px = p[i, 0]
     py = p[i, 1]
-    for j in range(n):
-        distance[j] = (p[j, 0] - px) ** 2 + (p[j, 1] - py) ** 2
-    order = _nearest_first(distance, order)
+    grid_x, grid_y, side, columns, grid_rows = grid[0], grid[1], grid[2], grid[3], grid[4]
+    cx = _grid_column(px, grid_x, side, columns)
+    cy = _grid_column(py, grid_y, side, grid_rows)
+    last_ring = max(cx, columns - 1 - cx, cy, grid_rows - 1 - cy)
+    # Robots of cells beyond the gathered rings are at least ring · side away, less this for
+    # rounding in their cell's index.
+    slack = 1e-9 * (side * (columns + grid_rows) + abs(grid_x) + abs(grid_y))
+    ring = 0
+    size = _gather_ring(grid, p, px, py, cx, cy, ring, keys, values, 0)
+    limit = _ring_limit(ring, last_ring, side, slack)
     ax_[0] = x0 - margin
     ay_[0] = y0 - margin
     ax_[1] = x1 + margin
@@ -418,13 +563,28 @@ def _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency):
         at_[k] = _BOX_TAG
     count = 4
     reach = np.inf  # squared distance from p_i to the cell's farthest vertex
-    for j in order:
+    while True:
+        if size == 0 or not keys[0] < limit:
+            # Every robot left is at least `limit` away: none left, none known, or the next stops
+            # the clip.
+            if ring >= last_ring or limit >= known or (limit > 0.0 and 0.25 * limit >= reach):
+                break
+            ring += 1
+            size = _gather_ring(grid, p, px, py, cx, cy, ring, keys, values, size)
+            limit = _ring_limit(ring, last_ring, side, slack)
+            continue
+        distance = keys[0]
+        j = values[0]
+        size = _heap_pop(keys, values, size)
+        if not distance < known:
+            break
         if j == i:
             continue
-        if distance[j] == 0.0:
-            adjacency[i, j] = True
+        if distance == 0.0:
+            if graph:
+                adjacency[i, j] = True
             continue
-        if 0.25 * distance[j] >= reach:
+        if 0.25 * distance >= reach:
             break
         dx = p[j, 0] - px
         dy = p[j, 1] - py
@@ -485,37 +645,16 @@ def _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency):
                 last -= 1
             while first <= last and _beyond(dx * (x0 + (first + 0.5) * h - mid_x), j < i):
                 first += 1
-        elif dy > 0.0:
-            c = n_upper[i]
-            upper[i, c, 0] = mid_x
-            upper[i, c, 1] = mid_y
-            upper[i, c, 2] = dx / dy
-            n_upper[i] = c + 1
         else:
-            c = n_lower[i]
-            lower[i, c, 0] = mid_x
-            lower[i, c, 1] = mid_y
-            lower[i, c, 2] = dx / dy
-            n_lower[i] = c + 1
-    k_low[i] = first
-    k_high[i] = last
-
-
-@numba.njit(cache=True)
-def _nearest_first(distance, order):
-    """Indices by increasing distance: an insertion sort into `order` for the few robots of a
-    team (faster there than a general sort), a merge sort for many."""
-    n = distance.shape[0]
-    if n > _INSERTION_SORT_MAX:
-        return np.argsort(distance, kind="mergesort")
-    for a in range(n):
-        value = distance[a]
-        b = a
-        while b > 0 and distance[order[b - 1]] > value:
-            order[b] = order[b - 1]
-            b -= 1
-        order[b] = a
-    return order
+            side_ = 1 if dy > 0.0 else 0
+            c = counts[side_]
+            target = upper if dy > 0.0 else lower
+            target[c, 0] = mid_x
+            target[c, 1] = mid_y
+            target[c, 2] = dx / dy
+            counts[side_] = c + 1
+    rows[0] = first
+    rows[1] = last
 
 
 @numba.njit(cache=True, inline="always")
@@ -525,28 +664,29 @@ def _beyond(side, tie_lost):
 
 
 @numba.njit(cache=True)
-def _cell_arrays(n):
-    """Per robot: first and last row, lower and upper bisectors, and how many of each there are."""
-    arrays = (np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty((n, n, 3)),
-              np.empty(n, dtype=np.int64), np.empty((n, n, 3)), np.empty(n, dtype=np.int64))
-    _reset_cell_arrays(*arrays)
-    return arrays
+def _cell_bounds(n):
+    """Where `_cell` puts one cell among n robots: its first and last row, its lower and upper
+    bisectors (at most one per polygon vertex, n + 7) and how many of each (lower, upper)."""
+    capacity = n + 12
+    return (np.empty(2, dtype=np.int64), np.empty((capacity, 3)), np.empty((capacity, 3)),
+            np.empty(2, dtype=np.int64))
 
 
-@numba.njit(cache=True)
-def _reset_cell_arrays(k_low, k_high, lower, n_lower, upper, n_upper):
-    """No rows and no bisectors for any robot (the state `_cell` starts from)."""
-    k_low[:] = 0
-    k_high[:] = -1
-    n_lower[:] = 0
-    n_upper[:] = 0
+@numba.njit(cache=True, inline="always")
+def _reset_bounds(bounds):
+    """No rows and no bisectors (the state `_cell` starts from)."""
+    rows, _, _, counts = bounds
+    rows[0] = 0
+    rows[1] = -1
+    counts[0] = 0
+    counts[1] = 0
 
 
 @numba.njit(cache=True)
 def _cell_workspace(n):
-    """The scratch of `_cell` for n robots: squared distances, the nearest-first order, and the two
-    polygons it clips between (x, y and edge tags each). A clip adds at most one vertex to the
-    4-vertex box: n - 1 bisectors and 4 domain sides leave at most n + 7."""
+    """The scratch of `_cell` for n robots: the candidates' heap (squared distances, indices) and
+    the two polygons it clips between (x, y and edge tags each). A clip adds at most one vertex
+    to the 4-vertex box: n - 1 bisectors and 4 domain sides leave at most n + 7."""
     capacity = n + 12
     return (np.empty(n), np.empty(n, dtype=np.int64),
             np.empty(capacity), np.empty(capacity), np.empty(capacity, dtype=np.int64),
@@ -565,22 +705,26 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, squar
     n = p.shape[0]
     nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
-    cells = _cell_arrays(n)
+    grid = _grid(p)
     acc = np.zeros((n, _COLUMNS))
-    _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, cells, adjacency, acc, square, 0, 1)
+    _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, 0, 1)
     if graph:
         _link_coincident(owner, adjacency)
     _finish(p, h, radius, acc, out)
 
 
 @numba.njit(cache=True)
-def _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, cells, adjacency, acc, square, first, stride):
+def _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, first, stride,
+            with_cost=True):
     """Clip and integrate the cells of robots `first`, `first` + `stride`, ... (one workspace)."""
     n = p.shape[0]
     work = _cell_workspace(n)
+    bounds = _cell_bounds(n)
+    rows = (np.empty(nx), np.empty(nx))
     for i in range(first, n, stride):
-        _cell(i, p, nx, box, h, graph, owner, work, cells, adjacency)
-    _integrate_rows(p, table, x0, y0, h, radius, *cells, acc, True, square, first, stride)
+        _reset_bounds(bounds)
+        _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency)
+        _integrate_cell(i, p, table, x0, y0, h, radius, bounds, acc[i], with_cost, square, rows)
 
 
 @numba.njit(cache=True)
@@ -588,18 +732,12 @@ def _lloyd_one(p, table, x0, y0, h, max_iterations, tolerance):
     """Lloyd iterations on one configuration `p`, in place; returns how many ran."""
     n = p.shape[0]
     nx, box = _raster_box(table, x0, y0, h)
-    cells = _cell_arrays(n)
-    work = _cell_workspace(n)
-    scratch = np.zeros((n, n), dtype=np.bool_)
+    no_graph = np.zeros((1, 1), dtype=np.bool_)
     acc = np.empty((n, _COLUMNS))
     out = np.empty((n, _COLUMNS))
     for iteration in range(max_iterations):
-        owner = _owners(p)
-        _reset_cell_arrays(*cells)
-        for i in range(n):
-            _cell(i, p, nx, box, h, False, owner, work, cells, scratch)
         acc[:] = 0.0
-        _integrate_rows(p, table, x0, y0, h, np.inf, *cells, acc, False)
+        _robots(p, table, x0, y0, h, np.inf, False, nx, box, _owners(p), _grid(p), no_graph, acc, False, 0, 1, False)
         _finish(p, h, np.inf, acc, out)
         step = 0.0
         for i in range(n):
@@ -644,11 +782,11 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     n = p.shape[0]
     nx, box = _raster_box(table, x0, y0, h)
     owner = _owners(p)
-    cells = _cell_arrays(n)
+    grid = _grid(p)
     acc = np.zeros((n, _COLUMNS))
     stride = max(1, min(threads, n))
     for t in numba.prange(stride):
-        _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, cells, adjacency, acc, square, t, stride)
+        _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, t, stride)
     if graph:
         _link_coincident(owner, adjacency)
     _finish(p, h, radius, acc, out)
@@ -678,77 +816,76 @@ def _link_coincident(owner, adjacency):
 
 
 @numba.njit(cache=True, inline="always")
-def _row_interval(i, xc, y0, y1, lower, n_lower, upper, n_upper):
-    """The interval [low, high] of robot i's cell on the row at x = xc (empty if low >= high)."""
+def _row_interval(xc, y0, y1, bounds):
+    """The interval [low, high] of a cell (`_cell_bounds`) on the row at x = xc (empty if low >= high)."""
+    _, lower, upper, counts = bounds
     low = y0
-    for a in range(n_lower[i]):
-        low = max(low, lower[i, a, 1] - lower[i, a, 2] * (xc - lower[i, a, 0]))
+    for a in range(counts[0]):
+        low = max(low, lower[a, 1] - lower[a, 2] * (xc - lower[a, 0]))
     high = y1
-    for a in range(n_upper[i]):
-        high = min(high, upper[i, a, 1] - upper[i, a, 2] * (xc - upper[i, a, 0]))
+    for a in range(counts[1]):
+        high = min(high, upper[a, 1] - upper[a, 2] * (xc - upper[a, 0]))
     return low, high
 
 
 @numba.njit(cache=True)
-def _integrate_rows(p, table, x0, y0, h, radius, k_low, k_high, lower, n_lower, upper, n_upper, acc,
-                    with_cost=True, square=False, first=0, stride=1):
-    """Add the moments of the cells of robots `first`, `first` + `stride`, ... over their rows to
-    `acc`, cell by cell (the costs only `with_cost`); the sensor is the disk of `radius`, or with
-    `square` the square of half side `radius`."""
+def _integrate_cell(i, p, table, x0, y0, h, radius, bounds, acc, with_cost, square, rows):
+    """Add the moments of robot i's cell (`bounds`) over its rows to its row `acc` (the cost only
+    `with_cost`); the sensor is the disk of `radius`, or with `square` the square of half side
+    `radius`. `rows` is scratch of the raster's row count (two arrays)."""
     inv_h = 1.0 / h
     limited = radius < np.inf
     last_edge = _raster_shape(table)[1]  # ny
     last = last_edge - 1
     y1 = y0 + last_edge * h
     row_variance = h * h / 12.0
-    # Each cell's row intervals are found in a loop of their own, then integrated: the same sums in
+    # The cell's row intervals are found in a loop of their own, then integrated: the same sums in
     # the same order as one loop doing both, which ran slower.
-    lows = np.empty(table.shape[1])
-    highs = np.empty(table.shape[1])
-    for i in range(first, p.shape[0], stride):
-        px = p[i, 0]
-        py = p[i, 1]
-        mass_full = x_full = y_full = cost = 0.0
-        mass = x_moment = y_moment = 0.0
-        for k in range(k_low[i], k_high[i] + 1):
-            lows[k], highs[k] = _row_interval(i, x0 + (k + 0.5) * h, y0, y1, lower, n_lower, upper, n_upper)
-        for k in range(k_low[i], k_high[i] + 1):
-            xc = x0 + (k + 0.5) * h
-            low = lows[k]
-            high = highs[k]
-            if not low < high:
-                continue
-            negligible = _NEGLIGIBLE * _edge(table, k, last_edge)[0]
-            a0, a1, a2 = _row_integrals(table, k, low, y0, h, inv_h, last)
-            b0, b1, b2 = _row_integrals(table, k, high, y0, h, inv_h, last)
-            m0 = b0 - a0
-            if m0 <= negligible:
-                continue
-            m1 = b1 - a1
-            ddx = xc - px
-            mass_full += m0
-            x_full += xc * m0
-            y_full += m1
-            if with_cost:
-                cost += (ddx * ddx + row_variance) * m0 + (b2 - a2) - 2.0 * py * m1 + py * py * m0
-            if limited and (abs(ddx) <= radius if square else ddx * ddx <= radius * radius):
-                half = radius if square else np.sqrt(radius * radius - ddx * ddx)
-                d_low = max(low, py - half)
-                d_high = min(high, py + half)
-                if d_low < d_high:
-                    c0, c1, _ = _row_integrals(table, k, d_low, y0, h, inv_h, last)
-                    e0, e1, _ = _row_integrals(table, k, d_high, y0, h, inv_h, last)
-                    if e0 - c0 > negligible:
-                        mass += e0 - c0
-                        x_moment += xc * (e0 - c0)
-                        y_moment += e1 - c1
-        acc[i, _MASS_FULL] += mass_full
-        acc[i, _CX_FULL] += x_full
-        acc[i, _CY_FULL] += y_full
-        acc[i, _COST] += cost
-        acc[i, _MASS] += mass
-        acc[i, _CX] += x_moment
-        acc[i, _CY] += y_moment
+    lows, highs = rows
+    k_first, k_last = bounds[0][0], bounds[0][1]
+    px = p[i, 0]
+    py = p[i, 1]
+    mass_full = x_full = y_full = cost = 0.0
+    mass = x_moment = y_moment = 0.0
+    for k in range(k_first, k_last + 1):
+        lows[k], highs[k] = _row_interval(x0 + (k + 0.5) * h, y0, y1, bounds)
+    for k in range(k_first, k_last + 1):
+        xc = x0 + (k + 0.5) * h
+        low = lows[k]
+        high = highs[k]
+        if not low < high:
+            continue
+        negligible = _NEGLIGIBLE * _edge(table, k, last_edge)[0]
+        a0, a1, a2 = _row_integrals(table, k, low, y0, h, inv_h, last)
+        b0, b1, b2 = _row_integrals(table, k, high, y0, h, inv_h, last)
+        m0 = b0 - a0
+        if m0 <= negligible:
+            continue
+        m1 = b1 - a1
+        ddx = xc - px
+        mass_full += m0
+        x_full += xc * m0
+        y_full += m1
+        if with_cost:
+            cost += (ddx * ddx + row_variance) * m0 + (b2 - a2) - 2.0 * py * m1 + py * py * m0
+        if limited and (abs(ddx) <= radius if square else ddx * ddx <= radius * radius):
+            half = radius if square else np.sqrt(radius * radius - ddx * ddx)
+            d_low = max(low, py - half)
+            d_high = min(high, py + half)
+            if d_low < d_high:
+                c0, c1, _ = _row_integrals(table, k, d_low, y0, h, inv_h, last)
+                e0, e1, _ = _row_integrals(table, k, d_high, y0, h, inv_h, last)
+                if e0 - c0 > negligible:
+                    mass += e0 - c0
+                    x_moment += xc * (e0 - c0)
+                    y_moment += e1 - c1
+    acc[_MASS_FULL] += mass_full
+    acc[_CX_FULL] += x_full
+    acc[_CY_FULL] += y_full
+    acc[_COST] += cost
+    acc[_MASS] += mass
+    acc[_CX] += x_moment
+    acc[_CY] += y_moment
 
 
 @numba.njit(cache=True)
@@ -1022,12 +1159,13 @@ def _explored_team(positions, slots, tables, intervals, counts, unknown, x0, y0,
     """`_explored_cell` for robots `first`, `first` + `stride`, ... of configuration b, sharing
     one scratch."""
     n = positions.shape[1]
+    p = positions[b]
     table = tables[slots[b]]
     shape = _raster_shape(table)
-    work = (np.empty((n, 2)), _cell_arrays(n), np.empty((n, n), dtype=np.bool_), _cell_workspace(n))
+    work = (_owners(p), _grid(p), _cell_workspace(n), _cell_bounds(n), np.zeros((1, 1), dtype=np.bool_))
     for i in range(first, n, stride):
         s = i if own else 0
-        _explored_cell(positions[b], i, table, shape, intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
+        _explored_cell(p, i, table, shape, intervals[b, s], counts[b, s], unknown[b], x0, y0, h,
                        comm_radius, window_pixels, light[slots[b]], out[b, i], work)
 
 
@@ -1037,20 +1175,9 @@ def _explored_cell(p, i, table, shape, runs, run_counts, u, x0, y0, h, comm_radi
     explored map, into `out`; where the mass is below `light` (per unit row width) also the mean
     of the cell polygon's vertices and their count. `shape` is the raster's (nx, ny); `work` the
     scratch of `_explored_team`."""
-    n = p.shape[0]
     nx, ny = shape
-    sub, all_cells, all_scratch, cell_work = work
-    # The robots it knows of: itself and those within the communication range, in index order.
-    m = 0
-    rank = 0
-    for j in range(n):
-        if j == i or (p[j, 0] - p[i, 0]) ** 2 + (p[j, 1] - p[i, 1]) ** 2 < comm_radius * comm_radius:
-            if j == i:
-                rank = m
-            sub[m, 0] = p[j, 0]
-            sub[m, 1] = p[j, 1]
-            m += 1
-    known = sub[:m]
+    owner, grid, cell_work, bounds, no_graph = work
+    known = comm_radius * comm_radius  # it knows of the robots closer than the communication range
     # Its window, in pixels of the raster.
     if window_pixels > 0:
         ix0, ix1, iy0, iy1 = _window(p[i, 0], p[i, 1], x0, y0, h, window_pixels, nx, ny)
@@ -1062,18 +1189,13 @@ def _explored_cell(p, i, table, shape, runs, run_counts, u, x0, y0, h, comm_radi
     wx1 = x0 + ix1 * h
     wy0 = y0 + iy0 * h
     wy1 = y0 + iy1 * h
-    owner = _owners(known)
-    k_low, k_high, lower, n_lower, upper, n_upper = all_cells
-    cells = (k_low[:m], k_high[:m], lower[:m], n_lower[:m], upper[:m], n_upper[:m])
-    _reset_cell_arrays(*cells)
-    distance, order, ax, ay, at, bx, by, bt = cell_work
-    _cell(rank, known, ix1 - ix0, (wx0, wy0, wx1, wy1), h, False, owner,
-          (distance[:m], order[:m], ax, ay, at, bx, by, bt), cells, all_scratch[:m, :m])
+    _reset_bounds(bounds)
+    _cell(i, p, grid, ix1 - ix0, (wx0, wy0, wx1, wy1), h, False, owner, cell_work, bounds, no_graph, known)
     inv_h = 1.0 / h
     mass = xm = ym = 0.0
-    for k in range(k_low[rank], k_high[rank] + 1):
+    for k in range(bounds[0][0], bounds[0][1] + 1):
         xc = wx0 + (k + 0.5) * h
-        low, high = _row_interval(rank, xc, wy0, wy1, lower, n_lower, upper, n_upper)
+        low, high = _row_interval(xc, wy0, wy1, bounds)
         if not low < high:
             continue
         row_index = k + ix0
@@ -1102,7 +1224,7 @@ def _explored_cell(p, i, table, shape, runs, run_counts, u, x0, y0, h, comm_radi
     out[_E_Y] = ym
     if mass >= light:
         return
-    count, xs, ys = _polygon(rank, known, wx0, wy0, wx1, wy1, owner)
+    count, xs, ys = _polygon(i, p, wx0, wy0, wx1, wy1, owner, known)
     if count > 0:
         out[_E_VX] = xs[:count].mean()
         out[_E_VY] = ys[:count].mean()
@@ -1110,9 +1232,10 @@ def _explored_cell(p, i, table, shape, runs, run_counts, u, x0, y0, h, comm_radi
 
 
 @numba.njit(cache=True)
-def _polygon(i, p, x0, y0, x1, y1, owner):
-    """Robot i's Voronoi cell among the robots `p`, clipped to the box [x0, x1] x [y0, y1], as a
-    polygon (vertex count, xs, ys); none for a robot that a coincident lower index owns."""
+def _polygon(i, p, x0, y0, x1, y1, owner, known=np.inf):
+    """Robot i's Voronoi cell among itself and the robots `p` at squared distance below `known`,
+    clipped to the box [x0, x1] x [y0, y1], as a polygon (vertex count, xs, ys), clipped by the
+    robots in index order; none for a robot that a coincident lower index owns."""
     n = p.shape[0]
     _, _, xs, ys, tags, xb, yb, tb = _cell_workspace(n)
     if owner[i] != i:
@@ -1124,7 +1247,7 @@ def _polygon(i, p, x0, y0, x1, y1, owner):
             continue
         dx = p[j, 0] - p[i, 0]
         dy = p[j, 1] - p[i, 1]
-        if dx == 0.0 and dy == 0.0:
+        if dx == 0.0 and dy == 0.0 or not (p[j, 0] - p[i, 0]) ** 2 + (p[j, 1] - p[i, 1]) ** 2 < known:
             continue
         bound = dx * (p[i, 0] + 0.5 * dx) + dy * (p[i, 1] + 0.5 * dy)
         count = _clip(xs, ys, tags, count, dx, dy, bound, j, xb, yb, tb)
