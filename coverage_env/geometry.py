@@ -800,11 +800,17 @@ def _link_coincident(owner, adjacency):
         if owner[i] != i:
             for k in range(n):
                 adjacency[owner[i], k] = adjacency[owner[i], k] or adjacency[i, k]
+    for i in range(n):  # row by row (a column walk misses the cache at every step)
+        row = adjacency[i]
+        for j in range(n):
+            if row[j]:
+                adjacency[j, i] = True
     for i in range(n):
-        for j in range(i + 1, n):
-            linked = adjacency[i, j] or adjacency[j, i] or owner[i] == owner[j]
-            adjacency[i, j] = linked
-            adjacency[j, i] = linked
+        if owner[i] != i:
+            for j in range(n):
+                if j != i and owner[j] == owner[i]:
+                    adjacency[i, j] = True
+                    adjacency[j, i] = True
     for i in range(n):
         if owner[i] != i:
             for k in range(n):

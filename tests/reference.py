@@ -61,31 +61,28 @@ def row_intervals(positions, domain: Domain, sensing_radius: float):
     xk = x0 + (np.arange(domain.shape[0]) + 0.5) * h
     low = np.full((n, len(xk)), y0)
     high = np.full((n, len(xk)), y1)
-    for i in range(n):
-        for j in range(n):
-            if j == i:
-                continue
-            if np.all(p[j] == p[i]):
-                if j < i:  # coincident: the lower index owns the cell
-                    high[i] = -np.inf
-                continue
-            # ||q - p_i|| <= ||q - p_j||  <=>  (p_j - p_i) · (q - m) <= 0, m the midpoint,
-            # i.e. dy (y - m_y) <= -dx (x_k - m_x) on row k (this form keeps close pairs accurate)
-            dx, dy = p[j] - p[i]
-            mx, my = 0.5 * (p[i] + p[j])
-            rhs = -dx * (xk - mx)
-            if dy != 0:
-                with np.errstate(over="ignore"):  # a subnormal dy: the bound is ±inf, still right
-                    bound = my + rhs / dy
-                if dy > 0:
-                    high[i] = np.minimum(high[i], bound)
-                else:
-                    low[i] = np.maximum(low[i], bound)
-            else:  # vertical bisector: the whole row is in or out; a row exactly on it (in floating
-                # point, as the kernel decides) goes to the lower index
-                tie = rhs == 0
-                out = (rhs < 0) & ~tie if i < j else (rhs < 0) | tie
-                high[i] = np.where(out, -np.inf, high[i])
+    index = np.arange(n)
+    for i in range(n):  # all robots j at once, for every row
+        coincident = np.all(p == p[i], axis=1) & (index != i)
+        if np.any(coincident & (index < i)):  # the lower index owns the cell
+            high[i] = -np.inf
+        j = np.flatnonzero(~coincident & (index != i))
+        # ||q - p_i|| <= ||q - p_j||  <=>  (p_j - p_i) · (q - m) <= 0, m the midpoint,
+        # i.e. dy (y - m_y) <= -dx (x_k - m_x) on row k (this form keeps close pairs accurate)
+        dx, dy = (p[j] - p[i]).T
+        mx, my = (0.5 * (p[i] + p[j])).T
+        rhs = -dx[:, None] * (xk[None, :] - mx[:, None])
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):  # a subnormal dy: ±inf, still right
+            bound = my[:, None] + rhs / dy[:, None]
+        high[i] = np.minimum(high[i], bound[dy > 0].min(axis=0, initial=np.inf))
+        low[i] = np.maximum(low[i], bound[dy < 0].max(axis=0, initial=-np.inf))
+        # vertical bisector: the whole row is in or out; a row exactly on it (in floating point, as
+        # the kernel decides) goes to the lower index
+        vertical = dy == 0
+        rhs, lower_index = rhs[vertical], (j[vertical] < i)[:, None]
+        tie = rhs == 0
+        out = np.where(lower_index, (rhs < 0) | tie, (rhs < 0) & ~tie)
+        high[i] = np.where(out.any(axis=0), -np.inf, high[i])
     half = np.sqrt(np.maximum(sensing_radius**2 - (xk[None, :] - p[:, :1]) ** 2, 0.0))
     reached = np.abs(xk[None, :] - p[:, :1]) <= sensing_radius
     disk_low = np.where(reached, np.maximum(low, p[:, 1:] - half), np.inf)

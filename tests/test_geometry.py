@@ -672,3 +672,119 @@ def test_lloyd_iterations_refuse_bad_arguments():
         lloyd_iterations(starts[0], tables, domain.origin, domain.resolution, 5, 0.0)
     with pytest.raises(ValueError, match="slots"):
         lloyd_iterations(starts, tables, domain.origin, domain.resolution, 5, 0.0, slots=np.array([0, 3]))
+
+
+# ----------------------------------------------------------------------------------- large teams
+
+
+def _large_teams() -> dict[str, np.ndarray]:
+    """Teams of 500+ robots on the 8 x 40 box: their candidates come from the grid's rings."""
+    rng = np.random.default_rng(11)
+    box = Domain.rectangle(WIDTH, LENGTH, 0.1)
+    uniform_team = box.sample(rng, 600)
+    clustered = np.concatenate([np.clip(rng.normal((3.0, 12.0), 0.05, (400, 2)), 0.0, None), box.sample(rng, 200)])
+    coincident = box.sample(rng, 600)
+    coincident[100:200] = coincident[:100]  # 100 pairs
+    coincident[300:320] = coincident[250]  # a group of 21
+    boundary = box.sample(rng, 520)
+    boundary[:100, 0] = 0.0  # on the left wall
+    boundary[100:200, 1] = LENGTH  # on the top wall
+    boundary[200:204] = [(0.0, 0.0), (WIDTH, 0.0), (WIDTH, LENGTH), (0.0, LENGTH)]
+    boundary[204:210] = (WIDTH, 0.0)  # coincident on a corner
+    # exact binary lattice: many robots at equal distances (ties broken by index), cocircular quadruples
+    xs, ys = np.meshgrid(0.375 + 0.5 * np.arange(16), 0.375 + 1.25 * np.arange(32), indexing="ij")
+    lattice = np.stack([xs.ravel(), ys.ravel()], axis=-1)[rng.permutation(512)]
+    return {"uniform": uniform_team, "clustered": clustered, "coincident": coincident, "boundary": boundary,
+            "lattice": lattice}
+
+
+LARGE_TEAMS = _large_teams()
+
+
+@pytest.mark.parametrize("radius", [2.0, INF])
+@pytest.mark.parametrize("case", LARGE_TEAMS)
+def test_large_teams_match_the_row_reference(case, radius):
+    setup = mixture(0.1, 4)
+    domain, _, tables = setup
+    p = LARGE_TEAMS[case]
+    assert not on_row_centre_vertical_bisector(p, domain.resolution)
+    m = moments(p, setup, radius)
+    assert_matches_row_reference(m, p, setup, radius)
+    assert m.mass_full.sum() == pytest.approx(1.0, abs=1e-6)
+    assert_graph_valid(m.adjacency)
+    without = cell_moments(p, tables, domain.origin, domain.resolution, radius, graph=False)
+    for field in ("mass", "centroid", "mass_full", "centroid_full", "cost"):
+        np.testing.assert_allclose(getattr(without, field), getattr(m, field), rtol=1e-12, atol=1e-15)
+    owner = {tuple(q): i for i, q in reversed(list(enumerate(p.tolist())))}
+    for i, q in enumerate(p.tolist()):
+        if owner[tuple(q)] != i:  # a coincident robot: linked to its owner, sharing its neighbours
+            assert m.adjacency[i, owner[tuple(q)]] and m.mass_full[i] == 0
+            others = np.arange(len(p)) != i
+            np.testing.assert_array_equal(m.adjacency[i, others & (np.arange(len(p)) != owner[tuple(q)])],
+                                          m.adjacency[owner[tuple(q)], others & (np.arange(len(p)) != owner[tuple(q)])])
+
+
+@pytest.mark.parametrize("case", ["uniform", "clustered"])
+def test_large_team_graph_is_the_delaunay_graph(case):
+    domain, _, tables = uniform(0.1)
+    p = LARGE_TEAMS[case]
+    m = cell_moments(p, tables, domain.origin, domain.resolution, INF)
+    assert assert_delaunay_graph(m.adjacency, p, domain) <= 2
+
+
+def test_large_team_spread_over_threads_and_batched_equal_the_serial_kernel(monkeypatch):
+    from coverage_env import geometry
+
+    domain, _, tables = mixture(0.1, 4)
+    batch = np.stack([LARGE_TEAMS[case][:500] for case in LARGE_TEAMS])
+    serial_out = np.empty((len(batch), 500, 7))
+    serial_adjacency = np.zeros((len(batch), 500, 500), dtype=bool)
+    geometry._batch_serial(batch, np.zeros(len(batch), np.int64), tables, 0.0, 0.0, domain.resolution, 2.0, True,
+                           serial_out, serial_adjacency)
+    batched = cell_moments(batch, tables, domain.origin, domain.resolution, 2.0)  # >= 4: the parallel batch
+    np.testing.assert_array_equal(batched.mass, serial_out[..., 0])
+    np.testing.assert_array_equal(batched.cost, serial_out[..., 6])
+    np.testing.assert_array_equal(batched.adjacency, serial_adjacency)
+    monkeypatch.setattr(geometry, "_spread_threads", lambda robot_rows: 3)
+    for b in range(len(batch)):
+        spread = cell_moments(batch[b], tables, domain.origin, domain.resolution, 2.0)
+        np.testing.assert_array_equal(spread.centroid, serial_out[b, :, 1:3])
+        np.testing.assert_array_equal(spread.adjacency, serial_adjacency[b])
+
+
+@pytest.mark.parametrize("case", ["uniform", "coincident", "boundary"])
+def test_large_team_local_cells_are_the_cells_among_the_robots_in_range(case):
+    """`explored_moments` with a communication range on a fully explored map: robot i's mass and
+    centroid are those of its whole cell among itself and the robots within the range."""
+    from coverage_env.geometry import explored_moments
+
+    setup = mixture(0.1, 4)
+    domain, phi, tables = setup
+    p = LARGE_TEAMS[case]
+    nx, ny = domain.shape
+    runs = np.zeros((1, 1, nx, 1, 2), dtype=np.int32)
+    runs[..., 0, 1] = ny
+    comm = 1.5
+    mass, centroid = explored_moments(p[None], tables, runs, np.ones((1, 1, nx), dtype=np.int16), np.zeros(1),
+                                      domain.origin, domain.resolution, False, comm, peaks=np.array([phi.max()]))
+    for i in range(0, len(p), 7):
+        known = np.flatnonzero(((p - p[i]) ** 2).sum(axis=-1) < comm * comm)
+        known = np.union1d(known, [i])
+        rank = int(np.searchsorted(known, i))
+        local = moments(p[known], setup, INF)
+        assert mass[0, i] == pytest.approx(local.mass_full[rank], abs=1e-12)
+        if local.mass_full[rank] > 0:  # the kernel drops rows below rounding (1e-12 of their mass), the map does not
+            error = np.abs(centroid[0, i] - local.centroid_full[rank]).max()
+            assert error <= 1e-10 * LENGTH / local.mass_full[rank], (i, error)
+
+
+def test_large_team_lloyd_iterations_equal_repeated_cell_moments():
+    from coverage_env.geometry import lloyd_iterations
+
+    domain, _, tables = mixture(0.1, 4)
+    starts = np.stack([LARGE_TEAMS["uniform"][:500], LARGE_TEAMS["coincident"][:500]])
+    slots = np.zeros(2, dtype=np.int64)
+    want, counts = _lloyd_by_cell_moments(starts, tables, domain, slots, 4, 0.0)
+    got, iterations = lloyd_iterations(starts, tables, domain.origin, domain.resolution, 4, 0.0, slots)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(iterations, counts)
