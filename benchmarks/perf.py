@@ -9,12 +9,17 @@ from __future__ import annotations
 import argparse
 import functools
 import statistics
+import time
+from pathlib import Path
 from typing import Callable
 
+import numba
 import numpy as np
 
 from benchmarks import coveragecontrol_speed
+from benchmarks.swarm import swarm_config
 from benchmarks.timing import median_seconds
+from coverage_env.cli import output_folder
 from coverage_env.config import CoverageConfig
 from coverage_env.density import GaussianMixture, row_tables
 from coverage_env.domain import Domain
@@ -30,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--coveragecontrol-python", default=None, metavar="PYTHON",
                         help="the Python of an environment with coverage-control==1.3.1: adds the figures "
                              f"{', '.join(REFERENCE_FIGURES)} (benchmarks/coveragecontrol_speed.py)")
+    parser.add_argument("--out", type=output_folder, default=Path("results/perf"),
+                        help=f"folder for the files the figures {', '.join(FILE_FIGURES)} write (table and plot)")
 
 
 def env_steps_per_second(repeats: int) -> tuple[float, str]:
@@ -177,14 +184,14 @@ def gnn_inference_100_actions_per_second(repeats: int) -> tuple[float, str]:
     return _gnn_actions_per_second(repeats, 100)
 
 
-def _coveragecontrol_step_ms(repeats: int, batch: int) -> float:
+def _coveragecontrol_step_ms(repeats: int, batch: int, n_robots: int = 32) -> float:
     """Median ms of one `CoverageSim.step` of coverage_env/CoverageControl-v0 (1024², N = 32, square
     sensor, explored maps and their features, comm-range graph) plus its map observations
-    (``obs_mode="maps"``), for `batch` worlds."""
-    sim = CoverageSim(CoverageConfig.coveragecontrol(obs_mode="maps"), n_envs=batch)
+    (``obs_mode="maps"``), for `batch` worlds (of `n_robots` robots)."""
+    sim = CoverageSim(CoverageConfig.coveragecontrol(obs_mode="maps", n_robots=n_robots), n_envs=batch)
     sim.reset(seeds=list(range(batch)))
     rng = np.random.default_rng(0)
-    actions = [rng.normal(size=(batch, 32, 2)) * 5.0 for _ in range(8)]
+    actions = [rng.normal(size=(batch, n_robots, 2)) * 5.0 for _ in range(8)]
 
     def steps() -> None:
         for action in actions:
@@ -302,6 +309,98 @@ def torchrl_env_steps_per_second(repeats: int) -> tuple[float, str]:
                   f"{ours / theirs:.1f}x (target >= 10x)")
 
 
+#: Team sizes of `swarm_scaling`: the paper's world scaled by k = N / 10 at constant density.
+SWARM_SIZES = (10, 40, 160, 640, 2560)
+
+
+def step_seconds(config: CoverageConfig, steps: int, warm_up: int = 10, seed: int = 0) -> tuple[float, float]:
+    """Median wall time and median CPU time (of this process, all its threads) of one
+    `CoverageSim.step` (B = 1, random actions of the speed limit's scale) over `steps` steps after
+    `warm_up` steps. Where other processes share the cores, the CPU time is the closer to the
+    work: a long step waits for time slices, a short one rarely."""
+    sim = CoverageSim(config, n_envs=1)
+    sim.reset(seeds=[seed])
+    rng = np.random.default_rng(seed)
+    actions = rng.normal(size=(warm_up + steps, 1, config.n_robots, 2)) * config.max_speed
+    wall, cpu = [], []
+    for action in actions:
+        start, start_cpu = time.perf_counter(), time.process_time()
+        sim.step(action)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return statistics.median(wall[warm_up:]), statistics.median(cpu[warm_up:])
+
+
+def swarm_scaling(repeats: int, out: Path) -> tuple[float, str]:
+    """Per-robot cost of `CoverageSim.step` (B = 1) at N = `SWARM_SIZES` on `swarm_config`
+    worlds: medians of 8 x `repeats` steps after 10 warm-up steps. Writes the table
+    (swarm-scaling.txt) and the plot of step time against N (swarm-scaling.png) into `out`;
+    returns the largest per-robot cost over the smallest."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    measured = {n: step_seconds(swarm_config(n), 8 * repeats) for n in SWARM_SIZES}
+    seconds = {n: wall for n, (wall, _) in measured.items()}
+    per_robot = {n: s / n for n, s in seconds.items()}
+    cpu_per_robot = {n: cpu / n for n, (_, cpu) in measured.items()}
+    ratio = max(per_robot.values()) / min(per_robot.values())
+    cpu_ratio = max(cpu_per_robot.values()) / min(cpu_per_robot.values())
+    lines = ["# CoverageSim.step, B = 1, paper config scaled at constant density (benchmarks.swarm.swarm_config): "
+             f"medians of {8 * repeats} steps after 10 warm-up steps; {numba.get_num_threads()} numba threads",
+             f"{'N':>6} {'world':>13} {'step ms':>10} {'per robot us':>13} {'CPU ms':>10} {'CPU per robot us':>17}"]
+    for n in SWARM_SIZES:
+        config = swarm_config(n)
+        lines.append(f"{n:>6} {f'{config.width:g} x {config.length:g}':>13} {1e3 * seconds[n]:>10.3f} "
+                     f"{1e6 * per_robot[n]:>13.2f} {1e3 * measured[n][1]:>10.3f} {1e6 * cpu_per_robot[n]:>17.2f}")
+    lines.append(f"largest / smallest per-robot cost: {ratio:.2f} wall, {cpu_ratio:.2f} CPU (target <= 2); "
+                 f"N = 640: {1e3 * seconds[640]:.2f} ms (target <= 1.5)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "swarm-scaling.txt").write_text("\n".join(lines) + "\n")
+    figure, axes = plt.subplots(figsize=(5.0, 3.6))
+    sizes = np.array(SWARM_SIZES)
+    axes.loglog(sizes, [1e3 * seconds[n] for n in SWARM_SIZES], "o-", label="coverage_env")
+    axes.loglog(sizes, 1e3 * seconds[SWARM_SIZES[0]] * sizes / sizes[0], ":", color="grey", label="linear in N")
+    axes.set_xlabel("robots N (constant density)")
+    axes.set_ylabel("ms per step (B = 1)")
+    axes.set_title("CoverageSim.step against the team size")
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(out / "swarm-scaling.png", dpi=120)
+    plt.close(figure)
+    table = ", ".join(f"N={n}: {1e3 * seconds[n]:.3g} ms ({1e6 * per_robot[n]:.3g} us/robot)" for n in SWARM_SIZES)
+    return ratio, (f"largest/smallest per-robot step cost (target <= 2; CPU time {cpu_ratio:.2f}); {table}; "
+                   f"N=640 target <= 1.5 ms; table and plot in {out}")
+
+
+def coveragecontrol_step_128_ms(repeats: int) -> tuple[float, str]:
+    return (_coveragecontrol_step_ms(repeats, 1, 128),
+            "ms per step, CoverageControl-v0 world with N=128, B=1, memory, features and map observations")
+
+
+def coveragecontrol_step_512_ms(repeats: int) -> tuple[float, str]:
+    return (_coveragecontrol_step_ms(repeats, 1, 512),
+            "ms per step, CoverageControl-v0 world with N=512, B=1, memory, features and map observations")
+
+
+def coveragecontrol_state_512_bytes(repeats: int) -> tuple[float, str]:
+    """`CoverageSim.state_bytes()` per env at N = 512 on the CoverageControl-v0 world with maps,
+    after 64 random steps, beside N = 128: the bytes per robot of every array that grows with N."""
+    sizes = {}
+    for n in (128, 512):
+        sim = CoverageSim(CoverageConfig.coveragecontrol(obs_mode="maps", n_robots=n), n_envs=1)
+        sim.reset(seeds=[0])
+        rng = np.random.default_rng(0)
+        for _ in range(64):
+            sim.step(rng.normal(size=(1, n, 2)) * 5.0)
+        sizes[n] = sim.state_bytes()
+    growth = ", ".join(f"{name} {sizes[512][name]:,} B ({sizes[512][name] / sizes[128][name]:.2f}x N=128's)"
+                       for name in sizes[512] if sizes[512][name] != sizes[128][name])
+    return float(sum(sizes[512].values())), f"bytes of state per env, CoverageControl-v0 world, N=512, after 64 steps; " \
+                                              f"growing with N (512 = 4x 128): {growth}"
+
+
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "env_step": env_steps_per_second,
     "sim_batched": sim_robot_steps_per_second,
@@ -316,11 +415,18 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "coveragecontrol_step_1": coveragecontrol_step_1_ms,
     "coveragecontrol_step_16": coveragecontrol_step_16_ms,
     "coveragecontrol_state": coveragecontrol_state_bytes,
+    "coveragecontrol_step_128": coveragecontrol_step_128_ms,
+    "coveragecontrol_step_512": coveragecontrol_step_512_ms,
+    "coveragecontrol_state_512": coveragecontrol_state_512_bytes,
+    "swarm_scaling": swarm_scaling,
     "coveragecontrol_generation": coveragecontrol_generation_episodes_per_second,
     "coveragecontrol_training": coveragecontrol_training_samples_per_second,
     "torchrl_env": torchrl_env_steps_per_second,
 }
 
+
+#: Figures that write files into ``--out`` (they take it as a second argument).
+FILE_FIGURES = ("swarm_scaling",)
 
 #: Figures measured beside CoverageControl itself; they need ``--coveragecontrol-python``.
 REFERENCE_FIGURES: dict[str, Callable[[int, str], tuple[float, str]]] = {
@@ -341,7 +447,12 @@ def run(args: argparse.Namespace) -> dict[str, float]:
         raise SystemExit(f"{sorted(set(names) & set(REFERENCE_FIGURES))} need --coveragecontrol-python")
     results = {}
     for name in names:
-        value, unit = FIGURES[name](args.repeats) if name in FIGURES else REFERENCE_FIGURES[name](args.repeats, python)
+        if name in FILE_FIGURES:
+            value, unit = FIGURES[name](args.repeats, args.out)
+        elif name in FIGURES:
+            value, unit = FIGURES[name](args.repeats)
+        else:
+            value, unit = REFERENCE_FIGURES[name](args.repeats, python)
         results[name] = value
         print(f"{name:<26}{value:>14,.3f}  {unit}", flush=True)
     return results

@@ -10,7 +10,7 @@ Algorithm (docs/design.md, "The kernel"):
    from p_i to its farthest vertex): no farther bisector can cut it. The robots come from a
    uniform grid over the configuration (cells of about the mean spacing, built once per
    configuration), walked in rings around p_i and ordered by a heap, so a robot only looks at
-   the robots near its cell. The cell that remains is i's Voronoi cell; the robots j whose
+   the robots near its cell (a team of at most `_SMALL_TEAM` robots sorts them all instead). The cell that remains is i's Voronoi cell; the robots j whose
    bisector contributes an edge of positive length are i's Voronoi neighbours, i.e. its
    Delaunay neighbours (up to that distance). Clipping the cell again by the domain's bounds
    gives its extent in x and the few bisectors that bound it inside the domain. Without the
@@ -85,6 +85,10 @@ _NEGLIGIBLE = 1e-12
 _LARGE_CONFIGURATION = 2**13
 # Batches of at least this many configurations spread the configurations over the threads.
 _BATCH_THREADS = 4
+# Teams up to this size take their candidates from one insertion sort of all robots, which costs
+# less than the grid's heap there (the same order: by distance, ties by index;
+# results/perf/swarm-ab.txt).
+_SMALL_TEAM = 64
 # Whether `_start_threads` has run.
 _threads_started = False
 
@@ -514,6 +518,23 @@ def _push_cell(grid, p, px, py, c, keys, values, size):
     return size
 
 
+@numba.njit(cache=True)
+def _sort_all(p, px, py, keys, values):
+    """All robots by squared distance to (px, py), ties by index, into keys and values (an
+    insertion sort); returns their count."""
+    n = p.shape[0]
+    for a in range(n):
+        d = (p[a, 0] - px) ** 2 + (p[a, 1] - py) ** 2
+        b = a
+        while b > 0 and keys[b - 1] > d:
+            keys[b] = keys[b - 1]
+            values[b] = values[b - 1]
+            b -= 1
+        keys[b] = d
+        values[b] = a
+    return n
+
+
 @numba.njit(cache=True, inline="always")
 def _ring_limit(ring, last_ring, side, slack):
     """The squared distance below which every candidate has been gathered once the rings up to
@@ -548,8 +569,14 @@ def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=n
     # Robots of cells beyond the gathered rings are at least ring · side away, less this for
     # rounding in their cell's index.
     slack = 1e-9 * (side * (columns + grid_rows) + abs(grid_x) + abs(grid_y))
-    ring = 0
-    size = _gather_ring(grid, p, px, py, cx, cy, ring, keys, values, 0)
+    small = p.shape[0] <= _SMALL_TEAM
+    head = 0  # the next candidate: keys[head], values[head]
+    if small:
+        size = _sort_all(p, px, py, keys, values)
+        ring = last_ring
+    else:
+        ring = 0
+        size = _gather_ring(grid, p, px, py, cx, cy, ring, keys, values, 0)
     limit = _ring_limit(ring, last_ring, side, slack)
     ax_[0] = x0 - margin
     ay_[0] = y0 - margin
@@ -564,7 +591,7 @@ def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=n
     count = 4
     reach = np.inf  # squared distance from p_i to the cell's farthest vertex
     while True:
-        if size == 0 or not keys[0] < limit:
+        if size == 0 or not keys[head] < limit:
             # Every robot left is at least `limit` away: none left, none known, or the next stops
             # the clip.
             if ring >= last_ring or limit >= known or (limit > 0.0 and 0.25 * limit >= reach):
@@ -573,9 +600,13 @@ def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=n
             size = _gather_ring(grid, p, px, py, cx, cy, ring, keys, values, size)
             limit = _ring_limit(ring, last_ring, side, slack)
             continue
-        distance = keys[0]
-        j = values[0]
-        size = _heap_pop(keys, values, size)
+        distance = keys[head]
+        j = values[head]
+        if small:
+            head += 1
+            size -= 1
+        else:
+            size = _heap_pop(keys, values, size)
         if not distance < known:
             break
         if j == i:

@@ -24,8 +24,8 @@ FILES = {
              "summary.json", "final.csv", "per_step.csv", "episodes.json", "advantage_per_step.csv"],
     "exp2": ["communication.png", "reward_vs_time.png", "experiment.json", "summary.json", "final.csv",
              "per_step.csv", "episodes.json"],
-    "exp3": ["advantage_heatmap.png", "advantage.csv", "experiment.json"],
-    "exp4": ["advantage_heatmap.png", "advantage.csv", "experiment.json"],
+    "exp3": ["advantage_heatmap.png", "advantage.csv", "scale_up.csv", "experiment.json"],
+    "exp4": ["advantage_heatmap.png", "advantage.csv", "scale_up.csv", "experiment.json"],
     "qualitative": ["trajectories.png", "trajectories_training.png", "trajectories_n20_m3.png",
                     "trajectories_square20.png", "trajectories_l_room.png", "episode_gnn.gif",
                     "episode_lloyd.gif", "experiment.json"],
@@ -48,7 +48,7 @@ def test_all_in_tiny_mode_writes_every_figure_and_table_and_resumes(tmp_path, mo
     for name in ("results.md", "run.json"):
         assert (out / name).stat().st_size > 0
     report = (out / "results.md").read_text()
-    for heading in ("Experiment 1", "Experiment 2", "Experiment 3", "Experiment 4", "Qualitative"):
+    for heading in ("Experiment 1", "Experiment 2", "Experiment 3", "Experiment 4", "Scale-up", "Qualitative"):
         assert heading in report
     assert "-65.2" in report and "-14.3" in report  # the paper's numbers sit next to ours
 
@@ -60,6 +60,10 @@ def test_all_in_tiny_mode_writes_every_figure_and_table_and_resumes(tmp_path, mo
     assert np.asarray(exp3["mean_advantage"]).shape == (4, 4) and np.isfinite(exp3["mean_advantage"]).all()
     exp4 = json.loads((out / "exp4" / "experiment.json").read_text())
     assert exp4["values"] == [5, 10, 20, 30]
+    for data in (exp3, exp4):  # the scale-up case: every model on the base world scaled to Mode.scale_up robots
+        assert data["scale_up"]["n_robots"] == 40 and len(data["scale_up"]["rows"]) == 4
+        assert all(row["n_robots"] == 40 and np.isfinite(row["mean_advantage"]) for row in data["scale_up"]["rows"])
+    assert [row["sensing_radius"] for row in exp3["scale_up"]["rows"]] == [1.0, 2.0, 3.0, 4.0]
     # one K=2 model serves exp1, exp2, the r=2 row of exp3 and the N=10 row of exp4
     assert exp3["models"]["r=2"]["identity"] == exp4["models"]["N=10"]["identity"] == \
         exp1["models"]["GNN (K=2)"]["identity"]
@@ -70,7 +74,7 @@ def test_all_in_tiny_mode_writes_every_figure_and_table_and_resumes(tmp_path, mo
 
     # a rerun resumes: cached models and cached evaluations, nothing recomputed
     cells = sorted((out / "exp3" / "evaluations").glob("*.json"))
-    assert len(cells) == 4 + 16  # Lloyd per test radius + every cell
+    assert len(cells) == 4 + 16 + 4 + 4  # Lloyd per test radius + every cell + the scale-up's Lloyd and models
     stamps = {path: path.stat().st_mtime_ns for path in cells}
     main(_tiny("exp3", out, models))
     assert {path: path.stat().st_mtime_ns for path in cells} == stamps

@@ -694,8 +694,9 @@ def _large_teams() -> dict[str, np.ndarray]:
     # exact binary lattice: many robots at equal distances (ties broken by index), cocircular quadruples
     xs, ys = np.meshgrid(0.375 + 0.5 * np.arange(16), 0.375 + 1.25 * np.arange(32), indexing="ij")
     lattice = np.stack([xs.ravel(), ys.ravel()], axis=-1)[rng.permutation(512)]
+    line = np.stack([rng.uniform(0.0, WIDTH, 520), np.full(520, 17.3)], axis=-1)  # strip cells
     return {"uniform": uniform_team, "clustered": clustered, "coincident": coincident, "boundary": boundary,
-            "lattice": lattice}
+            "lattice": lattice, "horizontal line": line, "all coincident": np.full((500, 2), (2.5, 31.0))}
 
 
 LARGE_TEAMS = _large_teams()

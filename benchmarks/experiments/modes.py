@@ -25,6 +25,8 @@ class Mode:
     expert: tuple[tuple[str, Any], ...] = (("n_runs", N_RUNS),)
     """`ExpertPolicy` keyword arguments of the evaluated expert."""
     use_shipped: bool = True
+    scale_up: int = 1000
+    """Team size of the scale-up case of exp3 and exp4 (`benchmarks.swarm.swarm_config` worlds)."""
 
 
 MODES = {
@@ -34,6 +36,7 @@ MODES = {
                   candidates=5),
     "tiny": Mode("tiny", 2, TrainingSizes(episodes=4, shard_size=4, expert_runs=2, expert_iterations=20, workers=1,
                                           train=TrainConfig(epochs=1, batch_size=32, lr=1e-3)),
-                 max_cycles=6, candidates=2, expert=(("n_runs", 2), ("max_iterations", 20)), use_shipped=False),
+                 max_cycles=6, candidates=2, expert=(("n_runs", 2), ("max_iterations", 20)), use_shipped=False,
+                 scale_up=40),
 }
 

@@ -69,6 +69,18 @@ def write_report(out: Path) -> Path:
                   f"{len(values)} | always |",
                   f"| train condition best in its row (model) | {checks['diagonal_best_in_row']}/{len(values)} | "
                   "always |", ""]
+        scaled = data.get("scale_up")
+        if scaled:
+            lines += [f"Scale-up: each model on the base world scaled to N = {scaled['n_robots']} at constant density "
+                      f"({scaled['trials']} trials; `{name}/scale_up.csv`):", "",
+                      "| model | world | N | peaks | r | GNN − Lloyd (mean ± s.e.) | GNN wins | GNN s | Lloyd s |",
+                      "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+            for row in scaled["rows"]:
+                lines.append(f"| {symbol}={row['train']} | {row['world'][0]:g} x {row['world'][1]:g} | {row['n_robots']} | "
+                             f"{row['n_peaks']} | {row['sensing_radius']:g} | {row['mean_advantage']:+.1f} ± "
+                             f"{row['stderr']:.1f} | {row['win_rate']:.0%} | {row['gnn_seconds']:g} | "
+                             f"{row['lloyd_seconds']:g} |")
+            lines.append("")
     if "qualitative" in found:
         data = found["qualitative"]
         lines += [f"## Qualitative trajectories ({data['mode']} mode)", "",

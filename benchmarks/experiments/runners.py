@@ -8,6 +8,7 @@ import csv
 import dataclasses
 import math
 import os
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -19,6 +20,7 @@ from benchmarks.baselines import write_results
 from benchmarks.experiments.context import Context
 from benchmarks.main import CHECKPOINTS, without_communication
 from benchmarks.models import ResolvedModel
+from benchmarks.swarm import swarm_config
 from coverage_env.domain import Domain, l_shaped_room
 from coverage_env.files import write_json_atomic
 from policies import LloydPolicy
@@ -127,18 +129,20 @@ def exp2(ctx: Context) -> dict:
 def exp3(ctx: Context) -> dict:
     """Experiment 3: transfer across sensing radii."""
     return _transfer(ctx, "exp3", "sensing_radius", RADII, lambda r: f"{r:g}", "sensing radius r (units)",
-                     "Experiment 3: transfer to other sensing radii", "r")
+                     "Experiment 3: transfer to other sensing radii", "r",
+                     lambda r: swarm_config(ctx.mode.scale_up, ctx.base.replace(sensing_radius=r)))
 
 
 def exp4(ctx: Context) -> dict:
     """Experiment 4: scaling to other team sizes."""
     return _transfer(ctx, "exp4", "n_robots", TEAM_SIZES, lambda n: f"{n:d}", "team size N (robots)",
-                     "Experiment 4: scaling to other team sizes", "N")
+                     "Experiment 4: scaling to other team sizes", "N", lambda n: swarm_config(ctx.mode.scale_up, ctx.base))
 
 
 def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callable[[Any], str], quantity: str,
-              title: str, symbol: str) -> dict:
-    """Train one K = 2 model per value of `field`, test every model on every value (and Lloyd).
+              title: str, symbol: str, scale_up: Callable[[Any], Any]) -> dict:
+    """Train one K = 2 model per value of `field`, test every model on every value (and Lloyd),
+    and every model on its scale-up world ``scale_up(value)`` (`_scale_up`).
 
     Every model drives with its raw outputs (action gain 1): only the shipped models have a gain
     selected for them, and a gain on one row alone would tilt the comparison."""
@@ -180,6 +184,7 @@ def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callabl
         "diagonal_best_in_row": int(sum(mean[i, i] >= mean[i].max() for i in range(n))),
         "diagonal_best_in_column": int(sum(mean[j, j] >= mean[:, j].max() for j in range(n))),
     }
+    scaled = _scale_up(ctx, folder, name, {v: (models[v], scale_up(v)) for v in values}, symbol, label)
     data = {
         "experiment": name, "mode": ctx.mode.name, "trials": ctx.trials, "field": field, "values": list(values),
         "base_config": ctx.base.to_json(),
@@ -187,13 +192,48 @@ def _transfer(ctx: Context, name: str, field: str, values: tuple, label: Callabl
         **{f"{key}_advantage" if key in ("mean", "median") else key: table[key] for key in keys},
         "checks": checks,
         "models": {f"{symbol}={label(v)}": models[v].describe() for v in values},
+        "scale_up": scaled,
         "paper": PAPER[name],
         "figures": ["advantage_heatmap.png"],
     }
     write_json_atomic(folder / "experiment.json", data)
     print(f"{name}: {checks['cells_beating_lloyd']}/{n * n} cells beat Lloyd; diagonal best in "
-          f"{checks['diagonal_best_in_row']}/{n} rows, {checks['diagonal_best_in_column']}/{n} columns")
+          f"{checks['diagonal_best_in_row']}/{n} rows, {checks['diagonal_best_in_column']}/{n} columns; "
+          f"scale-up to N={ctx.mode.scale_up}: {sum(row['mean_advantage'] > 0 for row in scaled['rows'])}"
+          f"/{len(scaled['rows'])} models beat Lloyd ({scaled['trials']} trials each)")
     return data
+
+
+def _scale_up(ctx: Context, folder: Path, name: str, cases: dict[Any, tuple[ResolvedModel, Any]], symbol: str,
+              label: Callable[[Any], str]) -> dict:
+    """The scale-up case: each model (of train value v) and Lloyd on the world ``cases[v][1]``
+    (the base world scaled to `Mode.scale_up` robots at constant density), on the first tenth of
+    the trials (at least 2); the mean final reward advantage over Lloyd per model, with the
+    seconds each evaluation took, also in ``scale_up.csv``."""
+    seeds = ctx.seeds[:max(2, ctx.trials // 10)]
+    lloyd, rows = {}, []
+    for v, (model, config) in tqdm(cases.items(), desc=f"{name} scale-up", unit="model", disable=not ctx.progress):
+        test = f"N{config.n_robots}_r{config.sensing_radius:g}"
+        if test not in lloyd:
+            tick = time.perf_counter()
+            lloyd[test] = (ctx.evaluate(folder, f"Lloyd_scale-up_{test}", LloydPolicy(), "lloyd", config, seeds),
+                           time.perf_counter() - tick)
+        tick = time.perf_counter()
+        result = ctx.evaluate(folder, f"GNN_train-{symbol}{label(v)}_scale-up_{test}",
+                              model.policy_copy(action_gain=1.0), model.identity, config, seeds)
+        seconds = time.perf_counter() - tick
+        stats = _stats(result.final_rewards - lloyd[test][0].final_rewards)
+        rows.append({"train": label(v), "world": [config.width, config.length], "n_robots": config.n_robots,
+                     "n_peaks": config.n_peaks, "sensing_radius": config.sensing_radius,
+                     "mean_advantage": stats["mean"], "stderr": stats["stderr"], "win_rate": stats["win_rate"],
+                     "gnn_mean": float(result.final_rewards.mean()),
+                     "lloyd_mean": float(lloyd[test][0].final_rewards.mean()),
+                     "gnn_seconds": round(seconds, 1), "lloyd_seconds": round(lloyd[test][1], 1)})
+    with open(folder / "scale_up.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return {"n_robots": ctx.mode.scale_up, "trials": len(seeds), "seeds": seeds, "rows": rows}
 
 
 def qualitative(ctx: Context) -> dict:
