@@ -334,7 +334,8 @@ def step_seconds(config: CoverageConfig, steps: int, warm_up: int = 10, seed: in
 def swarm_scaling(repeats: int, out: Path) -> tuple[float, str]:
     """Per-robot cost of `CoverageSim.step` (B = 1) at N = `SWARM_SIZES` on `swarm_config`
     worlds: medians of 8 x `repeats` steps after 10 warm-up steps. Writes the table
-    (swarm-scaling.txt) and the plot of step time against N (swarm-scaling.png) into `out`;
+    (swarm-scaling.txt) and the plot of step time (wall and CPU) against N (swarm-scaling.png)
+    into `out`;
     returns the largest per-robot cost over the smallest."""
     import matplotlib
 
@@ -360,8 +361,9 @@ def swarm_scaling(repeats: int, out: Path) -> tuple[float, str]:
     (out / "swarm-scaling.txt").write_text("\n".join(lines) + "\n")
     figure, axes = plt.subplots(figsize=(5.0, 3.6))
     sizes = np.array(SWARM_SIZES)
-    axes.loglog(sizes, [1e3 * seconds[n] for n in SWARM_SIZES], "o-", label="coverage_env")
-    axes.loglog(sizes, 1e3 * seconds[SWARM_SIZES[0]] * sizes / sizes[0], ":", color="grey", label="linear in N")
+    axes.loglog(sizes, [1e3 * seconds[n] for n in SWARM_SIZES], "o-", label="coverage_env, wall time")
+    axes.loglog(sizes, [1e3 * measured[n][1] for n in SWARM_SIZES], "s--", label="coverage_env, CPU time")
+    axes.loglog(sizes, 1e3 * measured[SWARM_SIZES[0]][1] * sizes / sizes[0], ":", color="grey", label="linear in N")
     axes.set_xlabel("robots N (constant density)")
     axes.set_ylabel("ms per step (B = 1)")
     axes.set_title("CoverageSim.step against the team size")
