@@ -546,7 +546,7 @@ def _ring_limit(ring, last_ring, side, slack):
 
 
 @numba.njit(cache=True)
-def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=np.inf):
+def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=np.inf, mirror=False):
     """Clip robot i's cell: its Voronoi neighbours (row i of `adjacency`, with `graph`), the rows
     it may span and the bisectors bounding it inside `box` = (x0, y0, x1, y1), the bounds of the
     `nx` raster rows. The other robots come nearest-first (ties by index) from `grid` (`_grid` of
@@ -554,7 +554,8 @@ def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=n
     beyond twice the cell's reach. `work` is its scratch (`_cell_workspace`); `bounds`
     (`_cell_bounds`, reset) receives the result: a bisector bounding y from below goes to the
     lower ones, one bounding it from above to the upper ones, each as its midpoint and dx/dy for
-    (dx, dy) = p_j - p_i; a vertical one (dy = 0) narrows the rows instead."""
+    (dx, dy) = p_j - p_i; a vertical one (dy = 0) narrows the rows instead. With `mirror` each
+    neighbour's row gets i too (the graph's symmetrization, for a team without coincident robots)."""
     x0, y0, x1, y1 = box
     keys, values, ax_, ay_, at_, bx_, by_, bt_ = work
     rows, lower, upper, counts = bounds
@@ -636,6 +637,8 @@ def _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, known=n
                 nxt = k + 1 if k + 1 < count else 0
                 if np.hypot(ax_[nxt] - ax_[k], ay_[nxt] - ay_[k]) > tolerance:
                     adjacency[i, tag] = True
+                    if mirror:
+                        adjacency[tag, i] = True
     if owner[i] != i:
         return  # a coincident robot with a lower index owns the cell
     count = _clip(ax_, ay_, at_, count, -1.0, 0.0, -x0, _BOX_TAG, bx_, by_, bt_)
@@ -738,15 +741,17 @@ def _one_configuration(p, table, x0, y0, h, radius, graph, out, adjacency, squar
     owner = _owners(p)
     grid = _grid(p)
     acc = np.zeros((n, _COLUMNS))
-    _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, 0, 1)
-    if graph:
+    coincident = _any_coincident(owner)
+    _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, 0, 1, True,
+            not coincident)
+    if graph and coincident:
         _link_coincident(owner, adjacency)
     _finish(p, h, radius, acc, out)
 
 
 @numba.njit(cache=True)
 def _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, first, stride,
-            with_cost=True):
+            with_cost=True, mirror=False):
     """Clip and integrate the cells of robots `first`, `first` + `stride`, ... (one workspace)."""
     n = p.shape[0]
     work = _cell_workspace(n)
@@ -754,7 +759,7 @@ def _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency,
     rows = (np.empty(nx), np.empty(nx))
     for i in range(first, n, stride):
         _reset_bounds(bounds)
-        _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency)
+        _cell(i, p, grid, nx, box, h, graph, owner, work, bounds, adjacency, np.inf, mirror)
         _integrate_cell(i, p, table, x0, y0, h, radius, bounds, acc[i], with_cost, square, rows)
 
 
@@ -816,16 +821,28 @@ def _one_large_configuration(p, table, x0, y0, h, radius, graph, out, adjacency,
     grid = _grid(p)
     acc = np.zeros((n, _COLUMNS))
     stride = max(1, min(threads, n))
+    coincident = _any_coincident(owner)
     for t in numba.prange(stride):
-        _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, t, stride)
-    if graph:
+        _robots(p, table, x0, y0, h, radius, graph, nx, box, owner, grid, adjacency, acc, square, t, stride, True,
+                not coincident)
+    if graph and coincident:
         _link_coincident(owner, adjacency)
     _finish(p, h, radius, acc, out)
 
 
 @numba.njit(cache=True)
+def _any_coincident(owner):
+    """Whether two robots share a position (some robot is not its own owner)."""
+    for i in range(owner.shape[0]):
+        if owner[i] != i:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
 def _link_coincident(owner, adjacency):
-    """Symmetrize the graph; robots at one position share their neighbours and are linked."""
+    """Symmetrize the graph of a team with coincident robots (without, `_cell` mirrors its edges);
+    robots at one position share their neighbours and are linked."""
     n = owner.shape[0]
     for i in range(n):
         if owner[i] != i:
