@@ -9,7 +9,7 @@ TORCH := torch==2.13.0
 CCVENV ?= ccvenv
 PYTEST := SDL_VIDEODRIVER=dummy MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto --dist loadfile
 
-.PHONY: setup run check test bench ccvenv clean
+.PHONY: setup run check test bench ccvenv print-torch clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,10 @@ bench: setup
 ccvenv:
 	$(PYTHON) -m venv $(CCVENV)
 	$(CCVENV)/bin/pip install "$(TORCH)" torch_geometric coverage-control==1.3.1
+
+# The torch pin, for a venv of its own (docs/marl.md's BenchMARL venv).
+print-torch:
+	@echo "$(TORCH)"
 
 clean:
 	rm -rf $(VENV) runs

@@ -37,21 +37,21 @@ GROUP = "agents"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=positive_float, default=300.0,
-                        help="wall-clock budget of training and its evaluations (default 300)")
-    parser.add_argument("--threads", type=positive_int, default=2, help="torch threads (default 2)")
+                        help="wall-clock budget of training and its evaluations")
+    parser.add_argument("--threads", type=positive_int, default=2, help="torch threads")
     parser.add_argument("--ippo", action="store_true", help="IPPO (each robot's own critic input), not MAPPO")
-    parser.add_argument("--num-envs", type=positive_int, default=32, help="envs per batch, of T steps each (default 32)")
-    parser.add_argument("--epochs", type=positive_int, default=4, help="passes over each batch (default 4)")
-    parser.add_argument("--minibatch", type=positive_int, default=256, help="minibatch size in frames (default 256)")
-    parser.add_argument("--lr", type=positive_float, default=3e-4, help="Adam's learning rate (default 3e-4)")
-    parser.add_argument("--cells", type=positive_int, default=128, help="width of the MLPs' two layers (default 128)")
-    parser.add_argument("--gamma", type=positive_float, default=0.9, help="discount (default 0.9, the recipe's)")
-    parser.add_argument("--lmbda", type=positive_float, default=0.9, help="GAE lambda (default 0.9, the recipe's)")
-    parser.add_argument("--entropy", type=nonnegative_float, default=0.0, help="entropy coefficient (default 0)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=64, help="evaluation episodes (default 64)")
-    parser.add_argument("--eval-every", type=positive_int, default=5, help="evaluate every this many batches (default 5)")
-    parser.add_argument("--seed", type=nonnegative_int, default=0, help="torch seed (default 0)")
-    parser.add_argument("--out", type=output_folder, default=Path("runs/marl"), help="output folder (default runs/marl)")
+    parser.add_argument("--num-envs", type=positive_int, default=32, help="envs per batch, of T steps each")
+    parser.add_argument("--epochs", type=positive_int, default=4, help="passes over each batch")
+    parser.add_argument("--minibatch", type=positive_int, default=256, help="minibatch size in frames")
+    parser.add_argument("--lr", type=positive_float, default=3e-4, help="Adam's learning rate")
+    parser.add_argument("--cells", type=positive_int, default=128, help="width of the MLPs' two layers")
+    parser.add_argument("--gamma", type=positive_float, default=0.9, help="discount")
+    parser.add_argument("--lmbda", type=positive_float, default=0.9, help="GAE lambda")
+    parser.add_argument("--entropy", type=nonnegative_float, default=0.0, help="entropy coefficient")
+    parser.add_argument("--eval-episodes", type=positive_int, default=64, help="evaluation episodes")
+    parser.add_argument("--eval-every", type=positive_int, default=5, help="evaluate every this many batches")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="torch seed")
+    parser.add_argument("--out", type=output_folder, default=Path("runs/marl"), help="output folder")
 
 
 def run(args: argparse.Namespace) -> dict:
