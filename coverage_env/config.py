@@ -24,7 +24,7 @@ OBS_MODES = ("paper", "dict", "maps")
 SENSORS = ("disk", "square")
 #: Fields added after the paper config (issue 14); `CoverageConfig.to_json` omits them at their defaults.
 LATER_FIELDS = ("comm_radius", "sensor", "sensor_size", "memory", "unknown_importance", "local_map_size",
-                "peak_range", "truncation", "obs_map_size", "start")
+                "peak_range", "truncation", "obs_map_size", "start", "position_noise")
 STARTS = ("cluster", "uniform")
 
 
@@ -146,6 +146,16 @@ class CoverageConfig:
     robot uniform in the domain, CoverageControl's start (``env_point_dist`` over
     [0, ``pRobotInitDist``]² with ``pRobotInitDist`` = the world's side)."""
 
+    position_noise: float = 0.0
+    """Standard deviation σ, in world units, of the error in the position estimates the robots
+    observe with: each step (and at reset) every robot's estimate is its true position plus an
+    independent N(0, σ² I) draw from the environment's generator, clipped to the domain's bounding
+    box (CoverageControl's ``pPositionsNoiseSigma``, "ensure within bounds"). Every observation is
+    built from the estimates (a robot's features and its Voronoi cell, the neighbour graph and
+    relative positions, infos, map observations and their communication channels, area offsets);
+    the true positions move, sense (the explored maps mark the window where the robot is) and are
+    scored. 0 (default): the estimates are the true positions and no number is drawn."""
+
     def __post_init__(self) -> None:
         def fail(name: str, value: Any, why: str) -> None:
             raise ValueError(f"CoverageConfig.{name}={value!r}: {why}")
@@ -220,6 +230,8 @@ class CoverageConfig:
             fail("truncation", self.truncation, "needs peak_range (CoverageControl's features); the paper's are untruncated")
         if self.start not in STARTS:
             fail("start", self.start, f"must be one of {STARTS}")
+        if not is_real(self.position_noise) or not math.isfinite(self.position_noise) or self.position_noise < 0:
+            fail("position_noise", self.position_noise, "must be a finite number >= 0 (world units)")
         if not is_int(self.obs_map_size) or self.obs_map_size < 1:
             fail("obs_map_size", self.obs_map_size, "must be an integer >= 1")
         if self.obs_mode == "maps":

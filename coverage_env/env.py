@@ -89,9 +89,11 @@ class CoverageEnv(ParallelEnv):
     (`width`, `length`, `domain`, `resolution`, `n_robots`, `sensing_radius`, `max_speed`,
     `max_cycles`, `n_peaks`, `sigma_range`, `density`, `init_spread`, `reward_mode`, `obs_mode`,
     `max_neighbours`, `edge_scale`, `comm_radius`, `sensor`, `sensor_size`, `memory`,
-    `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`); an unknown or
+    `unknown_importance`, `local_map_size`, `peak_range`, `truncation`, `start`, `position_noise`); an unknown or
     invalid one raises `ValueError`. With a finite `comm_radius` the graph (infos, dict
-    observations, `graph()`) keeps only Voronoi neighbours closer than it.
+    observations, `graph()`) keeps only Voronoi neighbours closer than it. With `position_noise`
+    every observation, info and `graph()` is built from the robots' noisy position estimates
+    (`CoverageSim.estimates`); `positions`, the rewards and the renderer are the truth.
     `render_mode` is "rgb_array" or "human".
 
     ## Privileged Information
@@ -271,8 +273,8 @@ class CoverageEnv(ParallelEnv):
             return {agent: {"features": features[self._index[agent]], "maps": maps[self._index[agent]]}
                     for agent in self.agents}
         k = self.config.max_neighbours
-        adjacency = self.sim.moments.adjacency[0]
-        positions = self.sim.positions[0]
+        adjacency = self.sim.observed.adjacency[0]
+        positions = self.sim.estimates[0]
         observations = {}
         for agent in self.agents:
             i = self._index[agent]
@@ -287,8 +289,8 @@ class CoverageEnv(ParallelEnv):
         return observations
 
     def _infos(self) -> dict[str, dict]:
-        moments = self.sim.moments
-        starts, targets, displacements = neighbour_lists(moments.adjacency[0], self.sim.positions[0])
+        moments = self.sim.observed
+        starts, targets, displacements = neighbour_lists(moments.adjacency[0], self.sim.estimates[0])
         names = self._names[targets].tolist()
         rows = zip(self.possible_agents, starts, starts[1:], moments.mass[0].tolist(), moments.centroid[0].copy())
         return {

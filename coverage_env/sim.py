@@ -15,10 +15,21 @@ attribute            shape               meaning
 ``means``/``sigmas`` (B, K, 2)/(B, K)    mixture peaks (K = 0 for a user raster)
 ``moments``          `CellMoments`       cell moments at the current positions
 ``reward``           (B,) float64        the coverage reward J(p) at the current positions
+``estimates``        (B, N, 2) float64   the positions the robots observe with
+``observed``         `CellMoments`       cell moments at the estimates
 ===================  ==================  ==================================================
 
-With ``comm_radius`` finite, ``moments.adjacency`` keeps only the Voronoi neighbours closer than
-it, so every reader of the graph (`graph`, the envs' infos and dict observations, GNN inputs) sees
+Position noise (``position_noise`` σ > 0): `reset` and every step draw each robot's estimate p̂ =
+p + N(0, σ² I) from the environment's generator, clipped to the domain's bounding box, after the
+move. Every read-out a robot observes is computed at the estimates: `features` (and
+``map_moments``), `observed` (the graph, cut at ``comm_radius`` by the estimated distances),
+`graph`, `map_observations` and `area_offsets`. The truth stays with the world: motion, sensing
+(the explored maps mark the window where the robot is), ``moments`` and the reward, and the
+references' goals (`true_map_moments`, `union_map_moments`). With σ = 0 `estimates` is `positions`
+and `observed` is ``moments``: nothing is drawn or computed twice.
+
+With ``comm_radius`` finite, ``moments.adjacency`` (and ``observed.adjacency``) keeps only the Voronoi
+neighbours closer than it, so every reader of the graph (`graph`, the envs' infos and dict observations, GNN inputs) sees
 the communication-limited graph. With ``sensor="square"`` the sensed cell is V_i ∩ the square of
 side ``sensor_size`` centred on p_i.
 
@@ -110,6 +121,8 @@ class CoverageSim:
             np.array([x1 - x0, y1 - y0, 1.0], dtype=np.float32),
         )
         self.moments: CellMoments | None = None
+        self._estimates = np.zeros((b, n, 2)) if config.position_noise > 0 else None
+        self._observed: CellMoments | None = None
         self._area_tables: np.ndarray | None = None
         self.reward = np.zeros(b)
         self.previous_reward = np.zeros(b)
@@ -306,19 +319,10 @@ class CoverageSim:
             self.union_explored[indices], self.union_counts[indices] = union_runs, union_counts
 
     def _update(self, indices: np.ndarray) -> None:
-        radius = self.sensor_reach
-        square = self.square
-        origin, h = self.domain.origin, self.domain.resolution
-        if len(indices) == self.n_envs:
-            self.moments = cell_moments(self.positions, self.tables, origin, h, radius, square=square)
-        else:
-            fresh = cell_moments(self.positions[indices], self.tables, origin, h, radius, slots=indices, square=square)
-            if self.moments is None:
-                self.moments = cell_moments(self.positions, self.tables, origin, h, radius, square=square)
-            for name in fresh.__dataclass_fields__:
-                getattr(self.moments, name)[indices] = getattr(fresh, name)
-        if math.isfinite(self.config.comm_radius):
-            limit_range(self.moments.adjacency, self.positions, self.config.comm_radius, indices)
+        self.moments = self._moments_at(self.positions, indices, self.moments)
+        if self._estimates is not None:
+            self._estimate(indices)
+            self._observed = self._moments_at(self._estimates, indices, self._observed)
         if self.config.memory:
             if len(indices) == self.n_envs or self.map_moments is None:
                 self.map_moments = self.local_map_moments()
@@ -331,6 +335,44 @@ class CoverageSim:
             raise FloatingPointError(f"coverage J is not finite in environment(s) {np.flatnonzero(broken).tolist()}")
         self.reward = reward
 
+    def _moments_at(self, positions: np.ndarray, indices: np.ndarray, kept: CellMoments | None) -> CellMoments:
+        """`kept` with the environments `indices` recomputed at `positions` (B, N, 2), the graph
+        cut at ``comm_radius`` by the distances between those positions (all of `kept` computed
+        if it is None)."""
+        radius, square = self.sensor_reach, self.square
+        origin, h = self.domain.origin, self.domain.resolution
+        if len(indices) == self.n_envs:
+            kept = cell_moments(positions, self.tables, origin, h, radius, square=square)
+        else:
+            fresh = cell_moments(positions[indices], self.tables, origin, h, radius, slots=indices, square=square)
+            if kept is None:
+                kept = cell_moments(positions, self.tables, origin, h, radius, square=square)
+            for name in fresh.__dataclass_fields__:
+                getattr(kept, name)[indices] = getattr(fresh, name)
+        if math.isfinite(self.config.comm_radius):
+            limit_range(kept.adjacency, positions, self.config.comm_radius, indices)
+        return kept
+
+    def _estimate(self, indices: np.ndarray) -> None:
+        """Draw the position estimates of the environments `indices`, each from its own generator."""
+        x0, y0, x1, y1 = self.domain.bounds
+        sigma, n = self.config.position_noise, self.config.n_robots
+        for b in indices:
+            noisy = self.positions[b] + self.rngs[b].normal(0.0, sigma, (n, 2))
+            self._estimates[b] = np.minimum(np.maximum(noisy, (x0, y0)), (x1, y1))
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """(B, N, 2) the positions the robots observe with: `positions` with ``position_noise``'s
+        error (`positions` itself when it is 0)."""
+        return self.positions if self._estimates is None else self._estimates
+
+    @property
+    def observed(self) -> CellMoments:
+        """Cell moments at the `estimates`: the cells, masses and graph the robots observe
+        (``moments`` itself without position noise)."""
+        return self.moments if self._estimates is None else self._observed
+
     # ------------------------------------------------------------- read-outs
     def rewards(self) -> np.ndarray:
         """(B,) the reward of `config.reward_mode` for the last transition."""
@@ -339,14 +381,15 @@ class CoverageSim:
         return self.reward.copy()
 
     def features(self) -> np.ndarray:
-        """(B, N, 3) float32 node features [p - c(r), m(r)], clipped to `feature_bounds`."""
+        """(B, N, 3) float32 node features [p - c(r), m(r)] at the `estimates`, clipped to
+        `feature_bounds`."""
         low, high = self._feature_bounds
         feats = np.empty(self.positions.shape[:2] + (3,), dtype=np.float32)
         if self.config.memory:
             mass, centroid = self.map_moments
         else:
-            mass, centroid = self.moments.mass, self.moments.centroid
-        np.subtract(self.positions, centroid, out=feats[..., :2], casting="same_kind")
+            mass, centroid = self.observed.mass, self.observed.centroid
+        np.subtract(self.estimates, centroid, out=feats[..., :2], casting="same_kind")
         feats[..., 2] = mass
         return np.minimum(np.maximum(feats, low, out=feats), high, out=feats)
 
@@ -359,10 +402,10 @@ class CoverageSim:
         """Mass (B, N) and centroid (B, N, 2) of each robot's local Voronoi cell (robots within
         `comm_radius`, clipped to its `local_map_size` window) on its own explored map:
         CoverageControl's DecentralizedCVT goal. These are the features with memory. With
-        `env_indices`, those environments' only (in that order)."""
+        `env_indices`, those environments' only (in that order). At the `estimates`."""
         self._require_memory()
         envs = slice(None) if env_indices is None else np.asarray(env_indices, dtype=np.int64)
-        return explored_moments(self.positions[envs], self.tables, self.explored[envs], self.explored_counts[envs],
+        return explored_moments(self.estimates[envs], self.tables, self.explored[envs], self.explored_counts[envs],
                                 self.unknown_value[envs], self.domain.origin, self.domain.resolution, True,
                                 self.config.comm_radius, self.local_pixels, peaks=self.peak_density,
                                 slots=None if env_indices is None else envs)
@@ -377,7 +420,7 @@ class CoverageSim:
     def map_observations(self) -> np.ndarray:
         """(B, N, `MAP_CHANNELS`, S, S) float32, S = `obs_map_size`: LPAC's perception input per
         robot (CoverageControl's ``CoverageEnvUtils.get_maps`` with communication maps), and what
-        the robot has explored:
+        the robot has explored, each robot's window and neighbours placed by the `estimates`:
 
         0. its explored map in the `local_map_size` window around its nearest grid point, in
            CoverageControl's units (the density's largest pixel is 1, unexplored pixels
@@ -396,7 +439,7 @@ class CoverageSim:
         size = config.obs_map_size
         window = self.local_pixels
         scale = 1.0 / self.peak_density
-        return local_maps(self.positions, self.pixel_sums, self.explored, self.explored_counts, self.unknown_value,
+        return local_maps(self.estimates, self.pixel_sums, self.explored, self.explored_counts, self.unknown_value,
                           scale, self.domain.origin, self.domain.resolution, window, size, config.comm_radius)
 
     def map_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -449,11 +492,11 @@ class CoverageSim:
 
     def area_offsets(self, positions: np.ndarray | None = None) -> np.ndarray:
         """(B, N, 2) float32 p - g(r), g the area centroid of V_i ∩ A_i(r) (see the module doc), at
-        the current positions; given `positions` (..., N, 2), at those (e.g. a dataset's stored
+        the current `estimates`; given `positions` (..., N, 2), at those (e.g. a dataset's stored
         states: the one place that derives the sensed set A_i, disk or square, from the config)."""
         if self._area_tables is None:
             self._area_tables = area_tables(self.domain)
-        positions = self.positions if positions is None else positions
+        positions = self.estimates if positions is None else positions
         return area_offsets(positions, self.domain, self.sensor_reach, self._area_tables, self.square)
 
     def feature_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -476,9 +519,10 @@ class CoverageSim:
         return peaks_sensed(self.means, self.positions, self.sensor_reach, self.square)
 
     def graph(self, env_index: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """Voronoi-neighbour graph of one environment: edge index (2, E) with both directions,
-        and weights C·||p_i - p_j|| (E,) with C = `edge_scale`."""
-        return edge_list(self.moments.adjacency[env_index], self.positions[env_index], self.edge_scale)
+        """Voronoi-neighbour graph of one environment as the robots observe it (`observed`, at the
+        `estimates`): edge index (2, E) with both directions, and weights C·||p_i - p_j|| (E,) with
+        C = `edge_scale`."""
+        return edge_list(self.observed.adjacency[env_index], self.estimates[env_index], self.edge_scale)
 
     def oracle(self, env_index: int = 0) -> Oracle:
         """Privileged information (density, domain, mixture) of one environment's episode."""

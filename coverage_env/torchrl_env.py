@@ -31,8 +31,9 @@ key                                     shape             meaning
 ("robots", "done"/"terminated"/         (B, N, 1) bool    per robot; robots never fail, so terminated is False
 "truncated")                                              and truncated = done = the episode reached ``max_cycles``
 "done"/"terminated"/"truncated"         (B, 1) bool       the same per environment (what collectors reset on)
-"adjacency"                             (B, N, N) bool    Voronoi (Delaunay) neighbours, the GNN's graph
-"positions"                             (B, N, 2) f64     robot positions (the GNN's edge weights C‖pᵢ − pⱼ‖)
+"adjacency"                             (B, N, N) bool    Voronoi (Delaunay) neighbours, the GNN's graph (as observed)
+"positions"                             (B, N, 2) f64     the robots' position estimates (`CoverageSim.estimates`,
+                                                          the GNN's edge weights C‖pᵢ − pⱼ‖)
 "state"                                 (B, 5N+2+4K)      global state for a centralized critic (float32): positions
                                                           (2N, divided by the domain's larger extent), features
                                                           (3N), t / T, J / 100, and the privileged density: the K
@@ -243,8 +244,8 @@ class CoverageTorchRLEnv(EnvBase):
         out = TensorDict(
             {
                 GROUP: TensorDict(group, batch_size=(b, n)),
-                "adjacency": torch.from_numpy(sim.moments.adjacency.copy()),
-                "positions": torch.from_numpy(sim.positions.copy()),
+                "adjacency": torch.from_numpy(sim.observed.adjacency.copy()),
+                "positions": torch.from_numpy(sim.estimates.copy()),
                 "state": torch.from_numpy(state),
                 "coverage": torch.from_numpy(sim.reward.reshape(b, 1).copy()),
                 "done": torch.from_numpy(done),

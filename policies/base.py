@@ -21,6 +21,10 @@ torch's thread count (except where one environment alone is so large, N x raster
 
 Decentralized policies (Lloyd, GNN) read only observations, infos and the robots' own limits;
 the clairvoyant expert reads the episode's density through the documented `oracle()` door.
+With ``CoverageConfig.position_noise`` the observations (and the sim's `features`, `observed`,
+`estimates`, `map_observations`, `area_offsets`) are built from noisy position estimates, so the
+decentralized policies (Lloyd, DecentralizedCVT, GNN) act on them; the references (the
+clairvoyant expert, ClairvoyantCVT, CentralizedCVT) read the true positions.
 """
 
 from __future__ import annotations

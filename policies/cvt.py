@@ -25,6 +25,12 @@ last positions repeat stops), which only stops a robot early.
 `DecentralizedCVT` needs ``memory=True`` (its goal is the feature the sim computes then); the
 other two read the sim through documented methods (`CoverageSim.union_map_moments`,
 `CoverageSim.true_map_moments`), the centralized one also needs memory.
+
+Position noise (``CoverageConfig.position_noise``): `DecentralizedCVT` acts on what each robot
+knows, its features, built from the noisy estimates (`CoverageSim.estimates`), so it sees the
+noise. `CentralizedCVT` and `ClairvoyantCVT` are references: they read the true positions (their
+goals and their offsets g_i - p_i), so their episodes are those without noise, the bars a noisy
+controller is compared with.
 """
 
 from __future__ import annotations

@@ -12,8 +12,10 @@ name             shape                   what
 ``peaks``        (E, T + 1) f64          fraction of the peaks within sensing range (NaN for a
                                          user density raster)
 ``positions``    (E, T + 1, N, 2) f64    robot positions
+``estimates``    (E, T + 1, N, 2) f64    the positions the robots observe with
+                                         (`CoverageSim.estimates`: ``positions`` without noise)
 ``features``     (E, T + 1, N, 3) f32    node features [p - c(r), m(r)] (the observation)
-``adjacency``    (E, T + 1, N, N) bool   Voronoi-neighbour graph
+``adjacency``    (E, T + 1, N, N) bool   Voronoi-neighbour graph (as observed, at the estimates)
 ``maps``         (E, T + 1, N, C, S, S)  the map observations (`CoverageSim.map_observations`,
                  f16                     needs ``memory``), in float16
 ``actions``      (E, T, N, 2) f32        the labeler's action in the state at t = 0 .. T - 1
@@ -46,8 +48,9 @@ STATES: dict[str, tuple[Callable[[CoverageSim], np.ndarray], type]] = {
     "reward": (lambda sim: sim.reward, np.float64),
     "peaks": (lambda sim: sim.peaks_covered(), np.float64),
     "positions": (lambda sim: sim.positions, np.float64),
+    "estimates": (lambda sim: sim.estimates, np.float64),
     "features": (lambda sim: sim.features(), np.float32),
-    "adjacency": (lambda sim: sim.moments.adjacency, np.bool_),
+    "adjacency": (lambda sim: sim.observed.adjacency, np.bool_),
     "maps": (lambda sim: sim.map_observations(), np.float16),
 }
 #: Read-outs recorded once per episode, after its reset.

@@ -35,8 +35,8 @@ class GNNPolicy:
       Returns ``{agent: np.ndarray (2,) float32}`` for every agent in `observations`.
     * `act_batch(features, adjacency, positions)`: (B, N, F), (B, N, N), (B, N, 2) -> (B, N, 2)
       float32, F = ``model.config.n_features``, for running over a `CoverageSim`; `act_batch(sim)`
-      (the protocol's form) reads ``sim.features()``, ``sim.moments.adjacency`` and
-      ``sim.positions``. `reset_batch(sim)` stores ``sim.config.max_speed``.
+      (the protocol's form) reads ``sim.features()``, ``sim.observed.adjacency`` and
+      ``sim.estimates`` (the true positions without ``position_noise``). `reset_batch(sim)` stores ``sim.config.max_speed``.
     * A model with ``config.area_offsets`` also reads each robot's p - g: from
       ``env.area_offsets()`` in `act` (the env given to `reset`), from ``sim.area_offsets()`` in
       `act_batch(sim)`.
@@ -206,7 +206,7 @@ class GNNPolicy:
         (the maps are then ``sim.map_observations()``)."""
         if adjacency is None and positions is None and hasattr(features, "moments"):
             sim = features
-            features, adjacency, positions = sim.features(), sim.moments.adjacency, sim.positions
+            features, adjacency, positions = sim.features(), sim.observed.adjacency, sim.estimates
             if self.model.config.area_offsets:
                 features = np.concatenate([features, sim.area_offsets()], axis=-1)
             if self.model.config.takes_maps:
