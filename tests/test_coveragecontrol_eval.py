@@ -146,6 +146,24 @@ def test_a_transfer_case_writes_its_result_folder_and_the_table(evaluated, tmp_p
     assert read(out) == read(first)  # --transfer-only leaves the main result alone
 
 
+def test_noise_cases_perturb_the_decentralized_controllers_only(evaluated, tmp_path):
+    """Position noise changes nothing in the worlds, nor the references' episodes (they read the
+    true positions): their costs are those of the noise-free result on the same worlds."""
+    first, model = evaluated
+    out = tmp_path / "out"
+    shutil.copytree(first, out)
+    table = coveragecontrol.run(parse("--out", str(out), "--transfer-only", "--transfer", "noise-5",
+                                      "--transfer-worlds", "2", "--models", str(model)))
+    results, clean = read(out / "transfer" / "noise-5"), read(first)
+    assert results["config"]["position_noise"] == 5.0 and "position_noise" not in clean["config"]
+    for name in ("ClairvoyantCVT", "CentralizedCVT"):
+        assert results["costs"][name] == clean["costs"][name], name
+    for name in ("DecentralizedCVT", "tiny-gnn"):
+        assert results["costs"][name] != clean["costs"][name], name
+    assert [row["case"] for row in table["rows"]] == ["base", "noise-5"]
+    assert "| noise-5 | position_noise 5 | 2 | 3 |" in (out / "transfer.md").read_text()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--transfer", "everywhere"], "argument --transfer: invalid choice: 'everywhere'"),
     (["--models", "missing.pt"], "argument --models: missing.pt does not exist"),

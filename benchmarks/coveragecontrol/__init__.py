@@ -48,7 +48,8 @@ result. A model joins the committed 100-world result without rerunning the basel
 
 ``--transfer CASE ...`` runs the same controllers, after the main evaluation, on the transfer
 cases of `transfer` (a 2048² world with the same robots and features,
-or with the same per area; 16 or 64 robots; communication radius 64 or 256): each case on a saved
+or with the same per area; 16 or 64 robots; communication radius 64 or 256; position estimates with
+noise of σ = 1, 5 or 10 world units): each case on a saved
 test set of its own, ``OUT/transfer/<case>/test_set`` (``--transfer-worlds`` worlds, default 20,
 seeds from ``--first-seed`` on, as the main test set), into ``OUT/transfer/<case>/`` (the files
 above; ``--merge`` applies to each case's folder), then the table ``OUT/transfer.json`` and

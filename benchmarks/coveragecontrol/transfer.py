@@ -2,7 +2,10 @@
 
 Each case (`TRANSFER`) changes a few fields of the evaluated config (the ``--params`` variant, with
 ``--steps``): a larger world with the same robots and features, or with the same robots and
-features per area; other team sizes; other communication radii. `benchmarks.coveragecontrol`
+features per area; other team sizes; other communication radii; noisy position estimates
+(`CoverageConfig.position_noise` σ in world units: the decentralized controllers observe with
+them, the world and the references, ClairvoyantCVT and CentralizedCVT, run on the true positions,
+so their rows equal their noise-free ones). `benchmarks.coveragecontrol`
 runs every controller on each case's own saved test set and writes the case's result folder;
 `transfer_table` gathers the headline numbers of those results, and `write_transfer` writes them
 as ``transfer.json`` and ``transfer.md``: per case and controller, the mean cost over the horizon
@@ -27,6 +30,9 @@ TRANSFER: dict[str, dict[str, Any]] = {
     "robots-64": {"n_robots": 64},
     "comm-64": {"comm_radius": 64.0},
     "comm-256": {"comm_radius": 256.0},
+    "noise-1": {"position_noise": 1.0},
+    "noise-5": {"position_noise": 5.0},
+    "noise-10": {"position_noise": 10.0},
 }
 
 #: LPAC's mean cost over the horizon ÷ the clairvoyant's on a larger world than it was trained on
