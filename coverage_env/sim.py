@@ -21,17 +21,18 @@ attribute            shape               meaning
 
 Position noise (``position_noise`` σ > 0): `reset` and every step draw each robot's estimate p̂ =
 p + N(0, σ² I) from the environment's generator, clipped to the domain's bounding box, after the
-move. Every read-out a robot observes is computed at the estimates: `features` (and
-``map_moments``), `observed` (the graph, cut at ``comm_radius`` by the estimated distances),
-`graph`, `map_observations` and `area_offsets`. The truth stays with the world: motion, sensing
-(the explored maps mark the window where the robot is), ``moments`` and the reward, and the
-references' goals (`true_map_moments`, `union_map_moments`). With σ = 0 `estimates` is `positions`
-and `observed` is ``moments``: nothing is drawn or computed twice.
+move; one estimate per robot and step, used by the robot itself and by the neighbours it tells.
+Every read-out a robot observes is computed at the estimates: `features` (and ``map_moments``),
+`observed` (the graph, cut at ``comm_radius`` by the estimated distances), `graph`,
+`map_observations` and `area_offsets`. The truth stays with the world: motion, sensing (the
+explored maps mark the window where the robot is), ``moments`` and the reward, and the
+references' goals (`true_map_moments`, `union_map_moments`). With σ = 0 `estimates` is
+`positions` and `observed` is ``moments``: nothing is drawn or computed twice.
 
-With ``comm_radius`` finite, ``moments.adjacency`` (and ``observed.adjacency``) keeps only the Voronoi
-neighbours closer than it, so every reader of the graph (`graph`, the envs' infos and dict observations, GNN inputs) sees
-the communication-limited graph. With ``sensor="square"`` the sensed cell is V_i ∩ the square of
-side ``sensor_size`` centred on p_i.
+With ``comm_radius`` finite, ``moments.adjacency`` (and ``observed.adjacency``) keeps only the
+Voronoi neighbours closer than it, so every reader of the graph (`graph`, the envs' infos and dict
+observations, GNN inputs) sees the communication-limited graph. With ``sensor="square"`` the
+sensed cell is V_i ∩ the square of side ``sensor_size`` centred on p_i.
 
 Explored maps (``memory=True``, CoverageControl's robot maps). Each robot's explored set is kept
 per raster row as a sorted list of pixel runs [start, stop):
