@@ -167,3 +167,18 @@ def test_decentralized_baselines_see_noise_references_do_not():
     a = rollout(LloydPolicy(), paper, seeds, record=("positions",))
     b = rollout(LloydPolicy(), paper.replace(position_noise=0.3), seeds, record=("positions",))
     assert not np.array_equal(a["positions"], b["positions"])
+
+
+def test_resetting_some_environments_redraws_only_theirs():
+    sim = CoverageSim(CoverageConfig(n_robots=6, position_noise=0.5), n_envs=3)
+    sim.reset([1, 2, 3])
+    _steps(sim, 2)
+    estimates, features = sim.estimates.copy(), sim.features()
+    sim.reset([7], env_indices=[1])
+    np.testing.assert_array_equal(sim.estimates[[0, 2]], estimates[[0, 2]])
+    np.testing.assert_array_equal(sim.features()[[0, 2]], features[[0, 2]])
+    alone = CoverageSim(CoverageConfig(n_robots=6, position_noise=0.5))
+    alone.reset([7])
+    np.testing.assert_array_equal(sim.estimates[1], alone.estimates[0])
+    np.testing.assert_array_equal(sim.features()[1], alone.features()[0])
+    np.testing.assert_array_equal(sim.observed.adjacency[1], alone.observed.adjacency[0])
