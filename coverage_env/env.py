@@ -89,6 +89,9 @@ class CoverageEnv(ParallelEnv):
     fields (that class's docstrings list and explain them); an unknown one raises `TypeError` (as
     Python does), an invalid value `ValueError`. With a finite `comm_radius` the graph (infos, dict
     observations, `graph()`) keeps only Voronoi neighbours closer than it.
+    With `position_noise` every observation, info and `graph()` is built from the robots' noisy
+    position estimates (`CoverageSim.estimates`); `positions`, the rewards and the renderer are the
+    truth.
     `render_mode` is "rgb_array" or "human".
 
     ## Privileged Information
@@ -268,8 +271,8 @@ class CoverageEnv(ParallelEnv):
             return {agent: {"features": features[self._index[agent]], "maps": maps[self._index[agent]]}
                     for agent in self.agents}
         k = self.config.max_neighbours
-        adjacency = self.sim.moments.adjacency[0]
-        positions = self.sim.positions[0]
+        adjacency = self.sim.observed.adjacency[0]
+        positions = self.sim.estimates[0]
         observations = {}
         for agent in self.agents:
             i = self._index[agent]
@@ -284,8 +287,8 @@ class CoverageEnv(ParallelEnv):
         return observations
 
     def _infos(self) -> dict[str, dict]:
-        moments = self.sim.moments
-        starts, targets, displacements = neighbour_lists(moments.adjacency[0], self.sim.positions[0])
+        moments = self.sim.observed
+        starts, targets, displacements = neighbour_lists(moments.adjacency[0], self.sim.estimates[0])
         names = self._names[targets].tolist()
         rows = zip(self.possible_agents, starts, starts[1:], moments.mass[0].tolist(), moments.centroid[0].copy())
         return {

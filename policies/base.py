@@ -21,6 +21,10 @@ the serial order, also where it spreads one large configuration's robots over th
 
 Decentralized policies (Lloyd, GNN) read only observations, infos and the robots' own limits;
 the clairvoyant expert reads the episode's density through the documented `oracle()` door.
+With ``CoverageConfig.position_noise`` the observations (and the sim's `features`, `observed`,
+`estimates`, `map_observations`, `area_offsets`) are built from noisy position estimates, so the
+decentralized policies (Lloyd, DecentralizedCVT, GNN) act on them; the references (the
+clairvoyant expert, ClairvoyantCVT, CentralizedCVT) read the true positions.
 """
 
 from __future__ import annotations
