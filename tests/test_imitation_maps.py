@@ -128,3 +128,27 @@ def test_datasets_that_keep_different_shares_of_their_states_are_refused_togethe
               "--expert", "ClairvoyantCVT", "--sample-every", every, *SMALL_OPTIONS])
     with pytest.raises(DatasetError, match=r"sample_every \[4, 6\]"):
         load([tmp_path / "a", tmp_path / "b"])
+
+
+def _shard_checksums(folder) -> dict[str, str]:
+    from coverage_env.files import sha256_file
+
+    return {path.name: sha256_file(path) for path in sorted(folder.glob("shard-*.npz"))}
+
+
+@pytest.mark.parametrize("backend", [["--workers", "2"], ["--ray"]], ids=["2 processes", "ray"])
+def test_map_shards_are_byte_identical_whatever_runs_them(tmp_path, backend):
+    """CoverageControl's task goes through `generate`'s process pool and Ray backend as the paper
+    task does: the compressed map shards, their manifest checksums and contents equal one process's."""
+    if backend == ["--ray"]:
+        pytest.importorskip("ray")
+    options = ["--episodes", "3", "--shard-size", "1", "--expert", "ClairvoyantCVT", "--sample-every", "4",
+               *SMALL_OPTIONS]
+    main(["generate", "--out", str(tmp_path / "one"), "--workers", "1", *options])
+    main(["generate", "--out", str(tmp_path / "other"), *backend, *options])
+    one, other = _shard_checksums(tmp_path / "one"), _shard_checksums(tmp_path / "other")
+    assert len(one) == 3 and one == other
+    manifests = [json.loads((tmp_path / name / "manifest.json").read_text()) for name in ("one", "other")]
+    assert manifests[0]["shards"] == manifests[1]["shards"]
+    for name, array in load(tmp_path / "one").items():
+        np.testing.assert_array_equal(load(tmp_path / "other")[name], array)
