@@ -56,6 +56,7 @@ from coverage_env.coveragecontrol import coveragecontrol_fields
 from coverage_env.files import FolderInUse, writer_lock
 from coverage_env.seeds import DAGGER, TRAINING, VALIDATION
 from imitation.dagger import dagger
+from imitation.device import add_device_argument, device_description, resolve_device
 from imitation.dataset import EXPERTS, generate, load, read_manifests, with_area_offsets
 from imitation.gain import select_action_gain
 from imitation.rl import RLConfig, rl_metadata, train_ppo
@@ -90,6 +91,7 @@ def _manifest_expert(manifests: list[dict]) -> tuple[dict, int]:
 
 def _train_arguments(parser: argparse.ArgumentParser) -> None:
     add_dataclass_arguments(parser, TrainConfig, title="training (TrainConfig fields)")
+    add_device_argument(parser)
     group = parser.add_argument_group("training logs")
     group.add_argument("--log", type=output_file(".csv"), default=None, help="CSV log of every epoch")
     group.add_argument("--tensorboard", type=output_folder, default=None, help="TensorBoard log folder (optional)")
@@ -166,6 +168,7 @@ def _parser() -> argparse.ArgumentParser:
     gain.add_argument("--episodes", type=positive_int, default=2000)
     gain.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seeds of the held-out episodes")
     gain.add_argument("--write", action="store_true", help="store the best gain in the checkpoint's metadata")
+    add_device_argument(gain)
     _rl_arguments(commands.add_parser("rl", help="PPO: MAPPO from scratch, or fine-tuning of a checkpoint"))
     return parser
 
@@ -199,7 +202,8 @@ def _train(args: argparse.Namespace, command: str) -> None:
         architecture = dataclass_from_arguments(GNNConfig, args, defaults=ARCHITECTURES[args.architecture]())
         if architecture.area_offsets:
             data = with_area_offsets(data, env_config)
-        result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard)
+        result = train_bc(data, architecture, _train_config(args), log_csv=args.log, tensorboard=args.tensorboard,
+                          device=resolve_device(args.device))
         save_checkpoint(args.out, result.model, checkpoint_metadata(
             env_config, _data_summary(args.data, manifests), result, _train_config(args), command))
     print(f"best validation loss {result.best_val_loss:.5f} at epoch {result.best_epoch}; wrote {args.out}")
@@ -221,7 +225,8 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
                                 args.first_seed,
                                 rollouts, _train_config(args), expert=expert, beta=args.beta,
                                 validation_seeds=validation, log_csv=args.log, tensorboard=args.tensorboard,
-                                action_gain=args.action_gain, sample_every=sample_every)
+                                action_gain=args.action_gain, sample_every=sample_every,
+                                device=resolve_device(args.device))
         extra = {"dagger_rounds": rounds, "initial_checkpoint": str(args.init),
                  "initial_training": metadata.get("training"), "action_gain": args.action_gain}
         save_checkpoint(args.out, result.model, checkpoint_metadata(
@@ -245,7 +250,9 @@ def _sweep_gains(args: argparse.Namespace, command: str) -> None:
     model, metadata = load_checkpoint(args.checkpoint)
     env_config = _checkpoint_env_config(metadata)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    best, table = select_action_gain(model, env_config, seeds, args.gains)
+    device = resolve_device(args.device)
+    best, table = select_action_gain(model.to(device), env_config, seeds, args.gains)
+    model.cpu()
     print(f"{'gain':>8}{'mean J':>10}{'s.e.':>8}{'median J':>10}")
     for row in table:
         print(f"{row['gain']:>8g}{row['mean']:>10.2f}{row['sem']:>8.2f}{row['median']:>10.2f}")
@@ -253,7 +260,8 @@ def _sweep_gains(args: argparse.Namespace, command: str) -> None:
     if args.write:
         kept = {key: value for key, value in metadata.items() if key not in RESERVED_METADATA}
         kept["action_gain"] = best
-        kept["action_gain_selection"] = {"command": command, "seeds": [seeds[0], seeds[-1]], "sweep": table}
+        kept["action_gain_selection"] = {"command": command, "seeds": [seeds[0], seeds[-1]], "sweep": table,
+                                         "device": device_description(device)}
         save_checkpoint(args.checkpoint, model, kept)
         print(f"stored action_gain={best:g} in {args.checkpoint}")
 
@@ -279,6 +287,7 @@ def _rl_arguments(rl: argparse.ArgumentParser) -> None:
     rl.add_argument("--gain", type=positive_float, default=None,
                     help="action gain folded into the initial network (default: the checkpoint's action_gain)")
     rl.add_argument("--resume", action="store_true", help="continue from the state file (<out>.state.pt) if there is one")
+    add_device_argument(rl)
     add_dataclass_arguments(rl, GNNConfig, names=["k_hops", "area_offsets"],
                             title="from scratch (without --init): the new GNN (GNNConfig fields)")
     add_dataclass_arguments(rl, CoverageConfig, names=["max_cycles"],
@@ -348,7 +357,7 @@ def _run_rl(args: argparse.Namespace, command: str) -> None:
             levels = {"Expert": final_reward(ExpertPolicy(), env_config, range(first, first + count))}
         result = train_ppo(model, env_config, config, initial_gain=gain, log_csv=args.log, tensorboard=args.tensorboard,
                            state_path=args.out.with_suffix(".state.pt"), resume=args.resume, curve_png=args.curve,
-                           levels=levels)
+                           levels=levels, device=resolve_device(args.device))
         save_checkpoint(args.out, result.model,
                         rl_metadata(env_config, result, config, command, str(args.init) if args.init else None,
                                     metadata, gain))

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import torch
 
 from coverage_env.config import CoverageConfig, is_int
 from imitation.dataset import make_expert, rollout, save_aggregate, with_area_offsets
@@ -41,6 +42,7 @@ def dagger(
     action_gain: float = 1.0,
     progress: bool = True,
     sample_every: int = 1,
+    device: str | torch.device = "cpu",
 ) -> tuple[TrainResult, list[dict]]:
     """DAgger: per round, roll out the current GNN on fresh seeds, label its states with the
     expert, add them to the aggregate (saved under ``out/round-XX``) and retrain on everything.
@@ -56,7 +58,8 @@ def dagger(
     dataset's expert settings (`imitation.dataset.make_expert`); every `sample_every`-th visited
     state is kept (as `imitation.dataset.generate` does). `rounds` and
     `episodes_per_round` must be integers >= 1; a round whose training diverges raises
-    `TrainingDiverged` naming the round.
+    `TrainingDiverged` naming the round. Every round trains on `device` (`train_bc`); the rollouts
+    and the validation run the CPU's float64 `GNNPolicy`.
     """
     for name, value in (("rounds", rounds), ("episodes_per_round", episodes_per_round)):
         if not (is_int(value) and value >= 1):
@@ -93,7 +96,7 @@ def dagger(
         round_board = None if tensorboard is None else Path(tensorboard) / tag
         try:
             result = train_bc(merged, config=train_config, model=model, log_csv=round_csv, tensorboard=round_board,
-                              progress=progress)
+                              progress=progress, device=device)
         except TrainingDiverged as error:
             raise TrainingDiverged(f"DAgger round {round_index}: {error}") from error
         model = result.model

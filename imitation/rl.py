@@ -75,6 +75,7 @@ from coverage_env.cli import fraction, nonnegative_float, nonnegative_int, posit
 from coverage_env.config import CoverageConfig
 from coverage_env.files import atomic_write
 from coverage_env.seeds import RL_TRAINING, VALIDATION
+from imitation.device import device_description, resolve_device
 from imitation.train import (
     TrainingDiverged,
     checkpoint_metadata,
@@ -193,12 +194,14 @@ class RLResult:
     env_steps: int = 0
     levels: dict = field(default_factory=dict)
     model_robots: int | None = None
+    device: str = "cpu"
+    """Where the networks trained (`imitation.device.device_description`)."""
 
     def summary(self) -> dict[str, Any]:
         return {"best_validation_final_reward": self.best_validation, "best_iteration": self.best_iteration,
                 "iterations_run": max((row["iteration"] for row in self.history), default=0),
                 "seconds": round(self.seconds, 1), "env_steps": self.env_steps,
-                "robot_steps": self.env_steps * (self.model_robots or 0)}
+                "robot_steps": self.env_steps * (self.model_robots or 0), "device": self.device}
 
 
 # ------------------------------------------------------------------------------------- modules
@@ -291,13 +294,18 @@ def train_ppo(
     curve_png: Path | None = None,
     levels: dict | None = None,
     progress: bool = True,
+    device: str | torch.device = "cpu",
 ) -> RLResult:
     """PPO on `model` (a `CoverageGNN`, trained or freshly initialised; see the module doc).
 
     `initial_gain` is folded into the model first (1 leaves it). `levels` ({"Lloyd": J, "Expert": J}
     on the validation set) are drawn on the learning curve and stored in the result; they are
     computed here (Lloyd only, and the expert if `levels` is None and the set is small) when not
-    given. Returns the best model by validation final J (the initial model included).
+    given. Returns the best model by validation final J (the initial model included), on the CPU.
+
+    The actor, the critic and the updates run on `device` (`imitation.device.resolve_device`); the
+    env steps on the CPU, and each collected batch moves to `device` (TorchRL's
+    ``auto_cast_to_device``). Validation runs `GNNPolicy`'s float64 path where the model is.
     """
     import warnings
 
@@ -308,6 +316,7 @@ def train_ppo(
 
     from coverage_env.torchrl_env import CoverageTorchRLEnv
 
+    device = resolve_device(device)
     if config.threads is not None:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
@@ -328,6 +337,8 @@ def train_ppo(
     gae = loss_module.value_estimator
     actor_keys = actor.module[0].in_keys
     initial_net = GNNActorNet(initial, env.max_speed, 1.0)
+    loss_module.to(device)  # the actor, the critic and GAE's buffers
+    initial_net.to(device)
     actor_opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     critic_opt = torch.optim.Adam(critic_net.parameters(), lr=config.critic_lr)
 
@@ -388,7 +399,7 @@ def train_ppo(
         tick = time.perf_counter()
         seeds = [config.first_seed + it * config.num_envs + b for b in range(config.num_envs)]
         data = _collect(env, actor, seeds, horizon, config.reward_scale, gae, initial_net if bc > 0 else None,
-                        actor_keys)
+                        actor_keys, device)
         collect_s = time.perf_counter() - tick
         final_j = data.get(("next", "coverage"))[:, -1, 0]
         flat = data.reshape(-1)
@@ -431,21 +442,26 @@ def train_ppo(
         writer.close()
     best = copy.deepcopy(model)
     best.load_state_dict(state["best_state"])
-    best.eval()
+    best.eval().cpu()
     result = RLResult(best, state["best_validation"], state["best_iteration"], state["history"],
-                      state["elapsed"], state["iteration"] * steps_per_iter, state["levels"], env_config.n_robots)
+                      state["elapsed"], state["iteration"] * steps_per_iter, state["levels"], env_config.n_robots,
+                      device_description(device))
     return result
 
 
-def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, gae, initial_net, actor_keys):
+def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, gae, initial_net, actor_keys,
+             device: torch.device | None = None):
     """One full episode per env, sampled from `actor` (not its mean), with GAE advantages; the
     horizon counts as terminal (no bootstrap past T); with `initial_net`, the initial policy's mean
-    is stored for the BC term."""
+    is stored for the BC term. The batch is stored on `device`, where the actor is (None: the
+    env's)."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        accelerated = device is not None and device.type != "cpu"
         data = env.rollout(horizon, actor, tensordict=env.reset_with_seeds(seeds), auto_reset=False,
-                           break_when_any_done=False)
+                           break_when_any_done=False, auto_cast_to_device=accelerated,
+                           storing_device=device if accelerated else None)
         for key in (("next", GROUP, "terminated"), ("next", "terminated")):
             data.set(key, data.get(key[:-1] + ("done",)).clone())
         data.set(("next", GROUP, "reward"), data.get(("next", GROUP, "reward")) * reward_scale)

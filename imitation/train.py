@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig, is_real
 from imitation.augment import Symmetry, symmetries
+from imitation.device import device_description, resolve_device
 from policies.gnn import CoverageGNN, GNNConfig, shift_operator
 from policies.rollout import rollout
 
@@ -89,12 +90,14 @@ class TrainResult:
     history: list[dict] = field(default_factory=list)
     seconds: float = 0.0
     samples: int = 0
+    device: str = "cpu"
+    """Where it trained (`imitation.device.device_description`)."""
 
     def summary(self) -> dict[str, Any]:
         return {
             "best_val_loss": self.best_val_loss, "best_epoch": self.best_epoch, "seconds": round(self.seconds, 2),
             "train_samples": self.samples, "epochs": len(self.history),
-            "final_train_loss": self.history[-1]["train_loss"] if self.history else None,
+            "final_train_loss": self.history[-1]["train_loss"] if self.history else None, "device": self.device,
         }
 
 
@@ -113,10 +116,11 @@ class Samples:
     maps: torch.Tensor | None = None
     """(G, N, C, S, S) float16 map observations, for a model with perception; else None."""
 
-    def batch(self, index: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """(features, shift, labels, maps as float32 or None) of the samples `index`."""
-        maps = None if self.maps is None else self.maps[index].float()
-        return self.features[index], self.shift[index], self.labels[index], maps
+    def batch(self, index: torch.Tensor, device: torch.device | None = None) -> tuple[torch.Tensor, ...]:
+        """(features, shift, labels, maps as float32 or None) of the samples `index`, on `device`
+        (None: where the samples are)."""
+        maps = None if self.maps is None else self.maps[index].to(device).float()
+        return self.features[index].to(device), self.shift[index].to(device), self.labels[index].to(device), maps
 
 
 def tensors(data: dict[str, np.ndarray], model_config: GNNConfig) -> Samples:
@@ -166,8 +170,12 @@ def train_bc(
     log_csv: Path | None = None,
     tensorboard: Path | None = None,
     progress: bool = True,
+    device: str | torch.device = "cpu",
 ) -> TrainResult:
     """Fit a GNN (a new one of `architecture`, or continue `model`) to the expert labels in `data`.
+
+    The network trains on `device` (`imitation.device.resolve_device`; the samples stay in host
+    memory and go there batch by batch) and is returned on the CPU.
 
     Raises `TrainingDiverged` as soon as a training loss, the weights after a step, or a
     validation loss is NaN or inf.
@@ -177,7 +185,8 @@ def train_bc(
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
-    model = model if model is not None else CoverageGNN(architecture or GNNConfig())
+    device = resolve_device(device)
+    model = (model if model is not None else CoverageGNN(architecture or GNNConfig())).to(device)
     samples = tensors(data, model.config)
     train_index, val_index = _split(samples.episodes, config)
     group = AUGMENTATIONS[config.augment]
@@ -198,7 +207,7 @@ def train_bc(
         total = 0.0
         for step, begin in enumerate(range(0, len(permutation), config.batch_size)):
             batch = permutation[begin : begin + config.batch_size]
-            loss = _mse(model, *_augmented(samples.batch(batch), group, generator))
+            loss = _mse(model, *_augmented(samples.batch(batch, device), group, generator))
             loss_value = float(loss.detach())
             if not math.isfinite(loss_value):
                 raise TrainingDiverged(f"training diverged at epoch {epoch}, step {step}: the training loss is {loss_value}")
@@ -231,8 +240,9 @@ def train_bc(
         model.load_state_dict(best["state"])
     if writer is not None:
         writer.close()
-    model.eval()
-    return TrainResult(model, best["loss"], best["epoch"], history, time.perf_counter() - start, len(train_index))
+    model.eval().cpu()
+    return TrainResult(model, best["loss"], best["epoch"], history, time.perf_counter() - start, len(train_index),
+                       device_description(device))
 
 
 def _augmented(batch: tuple[torch.Tensor, ...], group: list[Symmetry], generator: torch.Generator) -> tuple:
@@ -285,10 +295,11 @@ def evaluate_loss(model: CoverageGNN, samples: Samples, index: torch.Tensor, bat
     if samples.maps is not None:  # bounds the float32 copies of the maps
         batch_size = max(1, min(batch_size, 65536 // samples.features.shape[1]))
     total = 0.0
+    device = next(model.parameters()).device
     with torch.no_grad():
         for begin in range(0, len(index), batch_size):
             batch = index[begin : begin + batch_size]
-            total += float(_mse(model, *samples.batch(batch))) * len(batch)
+            total += float(_mse(model, *samples.batch(batch, device))) * len(batch)
     return total / len(index)
 
 
