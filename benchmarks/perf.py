@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import statistics
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -124,14 +125,15 @@ def _bc_data() -> dict[str, np.ndarray]:
     return rollout(CoverageConfig(), list(range(100)), ExpertPolicy(n_runs=2, max_iterations=10))
 
 
-def _bc_samples_per_second(repeats: int, batch_size: int) -> float:
-    """Median training throughput over `repeats` epochs (after one warm-up epoch) on 100 expert episodes."""
+def _bc_samples_per_second(repeats: int, batch_size: int, device: str = "cpu") -> float:
+    """Median training throughput over `repeats` epochs (after one warm-up epoch) on 100 expert
+    episodes, training on `device`."""
     from imitation.train import TrainConfig, train_bc
     from policies.gnn import GNNConfig
 
     data = _bc_data()
     config = TrainConfig(epochs=repeats + 1, batch_size=batch_size, val_fraction=0.0)
-    result = train_bc(data, GNNConfig(k_hops=2), config, progress=False)
+    result = train_bc(data, GNNConfig(k_hops=2), config, progress=False, device=device)
     return statistics.median(row["samples_per_s"] for row in result.history[1:])
 
 
@@ -302,6 +304,68 @@ def torchrl_env_steps_per_second(repeats: int) -> tuple[float, str]:
                   f"{ours / theirs:.1f}x (target >= 10x)")
 
 
+# ------------------------------------------------------------- learning on each device
+#: The PPO run the RL figures time: B = 64 paper-config episodes (T = 64) per iteration, 4 epochs
+#: of minibatches of 2048 steps, validated on one episode.
+_RL_ENVS = 64
+
+
+def _device_or_skip(name: str) -> tuple[Any, str]:
+    """(torch device, its description) for `name`, or (None, why it is skipped) on a machine
+    without it (`imitation.device.resolve_device`)."""
+    from imitation.device import device_description, resolve_device
+
+    try:
+        device = resolve_device(name)
+    except ValueError as error:
+        return None, f"skipped: {error}"
+    return device, device_description(device)
+
+
+def bc_training_cuda_samples_per_second(repeats: int) -> tuple[float, str]:
+    """`bc_training` (K = 2, the default batch) trained on the CUDA GPU; NaN and skipped without one."""
+    from imitation.train import TrainConfig
+
+    device, described = _device_or_skip("cuda")
+    if device is None:
+        return math.nan, described
+    batch_size = TrainConfig().batch_size
+    return (_bc_samples_per_second(repeats, batch_size, device),
+            f"samples/s, BC training, K=2, batch {batch_size}, on {described}")
+
+
+def _rl_samples_per_second(repeats: int, name: str) -> tuple[float, str]:
+    """PPO env steps per second of whole iterations (collection and update), median of `repeats`
+    iterations after a warm-up one, with the networks on device `name`; the collection's and the
+    update's own rates beside it. NaN and skipped on a machine without the device."""
+    from imitation.rl import RLConfig, train_ppo
+    from policies.gnn import CoverageGNN, GNNConfig
+
+    device, described = _device_or_skip(name)
+    if device is None:
+        return math.nan, described
+    config = RLConfig(num_envs=_RL_ENVS, iterations=repeats + 1, validation_seeds=(RLConfig().validation_seeds[0], 1),
+                      eval_every=repeats + 1)
+    env_config = CoverageConfig()
+    result = train_ppo(CoverageGNN(GNNConfig(k_hops=2)), env_config, config, levels={"Lloyd": 0.0}, progress=False,
+                       device=device)
+    rows = result.history[2:]  # the initial validation, then the warm-up iteration
+    steps = _RL_ENVS * env_config.max_cycles
+    whole = statistics.median(steps / (row["collect_s"] + row["update_s"]) for row in rows)
+    collect = statistics.median(steps / row["collect_s"] for row in rows)
+    update = statistics.median(row["update_samples_per_s"] for row in rows)
+    return whole, (f"env steps/s, PPO iterations (B={_RL_ENVS}, T={env_config.max_cycles}, K=2), networks on "
+                   f"{described}; collection {collect:,.0f} steps/s, update {update:,.0f} samples/s")
+
+
+def rl_training_cpu_samples_per_second(repeats: int) -> tuple[float, str]:
+    return _rl_samples_per_second(repeats, "cpu")
+
+
+def rl_training_cuda_samples_per_second(repeats: int) -> tuple[float, str]:
+    return _rl_samples_per_second(repeats, "cuda")
+
+
 FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "env_step": env_steps_per_second,
     "sim_batched": sim_robot_steps_per_second,
@@ -311,6 +375,9 @@ FIGURES: dict[str, Callable[[int], tuple[float, str]]] = {
     "data_generation": data_generation_episodes_per_second,
     "bc_training": bc_training_samples_per_second,
     "bc_training_256": bc_training_batch_256_samples_per_second,
+    "bc_training_cuda": bc_training_cuda_samples_per_second,
+    "rl_training_cpu": rl_training_cpu_samples_per_second,
+    "rl_training_cuda": rl_training_cuda_samples_per_second,
     "gnn_inference_1": gnn_inference_1_actions_per_second,
     "gnn_inference_100": gnn_inference_100_actions_per_second,
     "coveragecontrol_step_1": coveragecontrol_step_1_ms,

@@ -5,6 +5,7 @@ end where a GPU is there (skipped otherwise)."""
 from __future__ import annotations
 
 import hashlib
+import math
 
 import pytest
 import torch
@@ -119,3 +120,19 @@ def test_dagger_gain_and_ppo_on_cuda_end_to_end(data, tmp_path, capsys):
                        levels={"Lloyd": 0.0}, progress=False, device="cuda")
     assert result.summary()["device"].startswith("cuda:")
     assert all(tensor.device.type == "cpu" for tensor in result.model.state_dict().values())
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
+@pytest.mark.parametrize("figure", ["bc_training_cuda", "rl_training_cuda"])
+def test_the_cuda_figures_are_skipped_without_a_gpu_not_faked(figure):
+    from benchmarks.perf import FIGURES
+
+    value, unit = FIGURES[figure](1)
+    assert math.isnan(value) and unit.startswith("skipped: device 'cuda' is not available")
+
+
+def test_the_cpu_rl_figure_times_ppo_iterations_on_the_cpu():
+    from benchmarks.perf import FIGURES
+
+    value, unit = FIGURES["rl_training_cpu"](1)
+    assert math.isfinite(value) and value > 0 and "networks on cpu; collection" in unit
