@@ -303,9 +303,11 @@ def train_ppo(
     computed here (Lloyd only, and the expert if `levels` is None and the set is small) when not
     given. Returns the best model by validation final J (the initial model included), on the CPU.
 
-    The actor, the critic and the updates run on `device` (`imitation.device.resolve_device`); the
-    env steps on the CPU, and each collected batch moves to `device` (TorchRL's
-    ``auto_cast_to_device``). Validation runs `GNNPolicy`'s float64 path where the model is.
+    The actor, the critic and the updates run on `device` (`imitation.device.resolve_device`), and
+    so does the batched env's tensordict (`CoverageTorchRLEnv(device=...)`: its sim steps on the
+    CPU, its observations are moved there once per step for all B envs, the actions back), so the
+    whole collected batch is on `device`. Validation runs `GNNPolicy`'s float64 path where the
+    model is.
     """
     import warnings
 
@@ -322,7 +324,7 @@ def train_ppo(
     torch.manual_seed(config.seed)
     env_config = env_config.replace(reward_mode=config.reward_mode)
     env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
-                             robot_rewards=config.credit == "robot")
+                             robot_rewards=config.credit == "robot", device=device)
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)
@@ -399,7 +401,7 @@ def train_ppo(
         tick = time.perf_counter()
         seeds = [config.first_seed + it * config.num_envs + b for b in range(config.num_envs)]
         data = _collect(env, actor, seeds, horizon, config.reward_scale, gae, initial_net if bc > 0 else None,
-                        actor_keys, device)
+                        actor_keys)
         collect_s = time.perf_counter() - tick
         final_j = data.get(("next", "coverage"))[:, -1, 0]
         flat = data.reshape(-1)
@@ -449,19 +451,15 @@ def train_ppo(
     return result
 
 
-def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, gae, initial_net, actor_keys,
-             device: torch.device | None = None):
+def _collect(env, actor, seeds: list[int], horizon: int, reward_scale: float, gae, initial_net, actor_keys):
     """One full episode per env, sampled from `actor` (not its mean), with GAE advantages; the
     horizon counts as terminal (no bootstrap past T); with `initial_net`, the initial policy's mean
-    is stored for the BC term. The batch is stored on `device`, where the actor is (None: the
-    env's)."""
+    is stored for the BC term."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        accelerated = device is not None and device.type != "cpu"
         data = env.rollout(horizon, actor, tensordict=env.reset_with_seeds(seeds), auto_reset=False,
-                           break_when_any_done=False, auto_cast_to_device=accelerated,
-                           storing_device=device if accelerated else None)
+                           break_when_any_done=False)
         for key in (("next", GROUP, "terminated"), ("next", "terminated")):
             data.set(key, data.get(key[:-1] + ("done",)).clone())
         data.set(("next", GROUP, "reward"), data.get(("next", GROUP, "reward")) * reward_scale)
