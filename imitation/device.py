@@ -3,8 +3,8 @@
 `default_device` is ``"cuda"`` where torch sees a CUDA GPU, else ``"cpu"``; `resolve_device`
 checks a name (``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"``, ...) against what this machine has
 and refuses, with one line naming it and what is available, an unknown or unavailable device,
-before any work is done. On the CPU nothing moves: a run there is bit-identical to one without a
-device at all. `device_description` is what the checkpoints record and the figures print: the
+before any work is done. On the CPU nothing moves: a run there gives the same bits whether or not
+the device is named. `device_description` is what the checkpoints record and the figures print: the
 device and, for a GPU, its name.
 """
 
@@ -70,5 +70,5 @@ def add_device_argument(parser: argparse.ArgumentParser) -> None:
     """``--device`` (default: `default_device`), checked at parsing (`device_argument`)."""
     parser.add_argument("--device", type=device_argument, default=None,
                         help="torch device to run the network on: cpu, cuda, cuda:1, mps, ... (default: cuda when "
-                             "a CUDA GPU is available, else cpu); the CPU's results are bit-identical to a run "
-                             "without this option")
+                             "a CUDA GPU is available, else cpu); a run on the CPU gives the same bits whether or not "
+                             "it is named")
