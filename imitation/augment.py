@@ -43,7 +43,8 @@ class Symmetry:
         """Apply to the last axis (…, 2) of `values`."""
         if self.swap:
             values = values.flip(-1)
-        signs = torch.tensor([-1.0 if self.flip_x else 1.0, -1.0 if self.flip_y else 1.0], dtype=values.dtype)
+        signs = torch.tensor([-1.0 if self.flip_x else 1.0, -1.0 if self.flip_y else 1.0], dtype=values.dtype,
+                             device=values.device)
         return values * signs
 
     def features(self, features: torch.Tensor) -> torch.Tensor:

@@ -97,10 +97,10 @@ def test_cpu_ppo_is_bit_identical_with_and_without_a_device():
 
 @CUDA
 def test_training_on_cuda_end_to_end_returns_a_cpu_model_close_to_the_cpu_one(data, tmp_path):
-    _, metadata = _train(data, tmp_path / "cuda.pt", "--device", "cuda")
+    _, metadata = _train(data, tmp_path / "cuda.pt", "--device", "cuda", "--augment", "flips")
     assert metadata["training"]["device"].startswith("cuda:0 (")
     cuda_model, _ = load_checkpoint(tmp_path / "cuda.pt")
-    _train(data, tmp_path / "cpu.pt", "--device", "cpu")
+    _train(data, tmp_path / "cpu.pt", "--device", "cpu", "--augment", "flips")
     cpu_model, _ = load_checkpoint(tmp_path / "cpu.pt")
     for (name, a), b in zip(cpu_model.state_dict().items(), cuda_model.state_dict().values()):
         assert b.device.type == "cpu"
