@@ -72,6 +72,7 @@ import torch
 from tqdm.auto import tqdm
 
 from coverage_env.config import CoverageConfig
+from imitation.device import device_description, resolve_device
 from imitation.rl.config import RLConfig
 from imitation.rl.networks import GROUP, GNNActorNet, actor_and_critic, fold_gain
 from imitation.rl.records import (
@@ -101,12 +102,14 @@ class RLResult:
     env_steps: int = 0
     levels: dict = field(default_factory=dict)
     model_robots: int | None = None
+    device: str = "cpu"
+    """Where the networks trained (`imitation.device.device_description`)."""
 
     def summary(self) -> dict[str, Any]:
         return {"best_validation_final_reward": self.best_validation, "best_iteration": self.best_iteration,
                 "iterations_run": max((row["iteration"] for row in self.history), default=0),
                 "seconds": round(self.seconds, 1), "env_steps": self.env_steps,
-                "robot_steps": self.env_steps * (self.model_robots or 0)}
+                "robot_steps": self.env_steps * (self.model_robots or 0), "device": self.device}
 
 
 def train_ppo(
@@ -122,6 +125,7 @@ def train_ppo(
     levels: dict | None = None,
     progress: bool = True,
     edge_radius: float | None = None,
+    device: str | torch.device = "cpu",
 ) -> RLResult:
     """PPO on `model` (a `CoverageGNN`, trained or freshly initialised; see the module doc).
 
@@ -131,8 +135,14 @@ def train_ppo(
     set) are drawn on the learning curve and stored in the result; Lloyd's is computed here when
     not given. With `resume`, a state file at `state_path` is continued if its record
     (`run_record`) is this run's up to the budget, else refused (`read_state`). Returns the best
-    model by validation final J (the initial model included). A model with perception raises
-    `ValueError` before any work.
+    model by validation final J (the initial model included), on the CPU. A model with perception
+    raises `ValueError` before any work.
+
+    The actor, the critic and the updates run on `device` (`imitation.device.resolve_device`), and
+    so does the batched env's tensordict (`CoverageTorchRLEnv(device=...)`: its sim steps on the
+    CPU, its observations are moved there once per step for all B envs, the actions back), so the
+    whole collected batch is on `device`. Validation runs `GNNPolicy`'s float64 path where the
+    model is.
     """
     import warnings
 
@@ -143,6 +153,7 @@ def train_ppo(
 
     from coverage_env.torchrl_env import CoverageTorchRLEnv
 
+    device = resolve_device(device)
     record = run_record(model, env_config, config, initial_gain, edge_radius)
     saved = read_state(Path(state_path), record) if resume and state_path is not None and Path(state_path).is_file() \
         else None
@@ -152,7 +163,7 @@ def train_ppo(
     shift_scale = relative_shift_scale(model.config.shift_scale, edge_radius, env_config)
     env_config = env_config.replace(reward_mode=config.reward_mode, reward_scale=1.0)  # RLConfig.reward_scale scales
     env = CoverageTorchRLEnv(env_config, num_envs=config.num_envs, area_offsets=model.config.area_offsets,
-                             robot_rewards=config.credit == "robot", group=GROUP)
+                             robot_rewards=config.credit == "robot", group=GROUP, device=device)
     model = fold_gain(model, initial_gain) if initial_gain != 1.0 else copy.deepcopy(model)
     model.train()
     initial = copy.deepcopy(model).requires_grad_(False)
@@ -167,6 +178,8 @@ def train_ppo(
     gae = loss_module.value_estimator
     actor_keys = actor.module[0].in_keys
     initial_net = GNNActorNet(initial, env.max_speed, 1.0, shift_scale)
+    loss_module.to(device)  # the actor, the critic and GAE's buffers
+    initial_net.to(device)
     actor_opt = torch.optim.Adam(net.parameters(), lr=config.lr)
     critic_opt = torch.optim.Adam(critic_net.parameters(), lr=config.critic_lr)
 
@@ -272,9 +285,10 @@ def train_ppo(
         writer.close()
     best = copy.deepcopy(model)
     best.load_state_dict(state["best_state"])
-    best.eval()
+    best.eval().cpu()
     result = RLResult(best, state["best_validation"], state["best_iteration"], state["history"],
-                      state["elapsed"], state["iteration"] * steps_per_iter, state["levels"], env_config.n_robots)
+                      state["elapsed"], state["iteration"] * steps_per_iter, state["levels"], env_config.n_robots,
+                      device_description(device))
     return result
 
 

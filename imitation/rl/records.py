@@ -51,7 +51,7 @@ def read_state(path: Path, record: dict) -> dict:
     that cannot be read or lacks a part, or one written by a run that differs from `record`
     (naming every differing field: anything but the budget)."""
     try:
-        saved = torch.load(path, weights_only=True)
+        saved = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as error:  # noqa: BLE001 - any unreadable file is the same refusal
         raise ValueError(f"{path}: not a readable PPO state file ({first_line(error)}); delete it to start "
                          "over") from None
