@@ -417,7 +417,7 @@ def test_robots_spread_over_threads_give_the_serial_results_bit_for_bit(monkeypa
     from coverage_env import geometry
 
     def trajectory(threads):
-        monkeypatch.setattr(geometry, "_spread_threads", lambda robot_rows: threads)
+        monkeypatch.setattr(geometry.dispatch, "_spread_threads", lambda robot_rows: threads)
         sim = CoverageSim(small_cc(n_robots=7, obs_mode="maps", obs_map_size=16), n_envs=2)
         sim.reset(seeds=[50, 51])
         rng = np.random.default_rng(1)
@@ -454,7 +454,7 @@ def test_clairvoyant_cvt_beats_decentralized_on_a_short_episode():
 
 # ------------------------------------------------------------------ map observations
 def test_rows_compare_by_their_runs_inside_the_window():
-    from coverage_env.geometry import _equal_rows
+    from coverage_env.geometry.local_maps import _equal_rows
 
     runs = np.zeros((4, 3, 2), dtype=np.int16)
     counts = np.array([2, 1, 2, 1], dtype=np.int16)

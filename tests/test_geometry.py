@@ -602,8 +602,9 @@ def test_properties(configuration):
 
 def test_one_large_configuration_spread_over_threads_equals_the_serial_kernel(monkeypatch):
     from coverage_env import geometry
+    from coverage_env.geometry.voronoi import _batch_serial
 
-    monkeypatch.setattr(geometry, "_spread_threads", lambda robot_rows: 3)  # three strides, whatever the cores
+    monkeypatch.setattr(geometry.dispatch, "_spread_threads", lambda robot_rows: 3)  # three strides, whatever the cores
 
     domain = Domain.rectangle(64.0, 64.0, 0.125)
     rng = np.random.default_rng(5)
@@ -616,8 +617,8 @@ def test_one_large_configuration_spread_over_threads_equals_the_serial_kernel(mo
         fast = geometry.cell_moments(positions, tables, domain.origin, domain.resolution, radius)
         out = np.empty((1, len(positions), 7))
         adjacency = np.zeros((1, len(positions), len(positions)), dtype=bool)
-        geometry._batch_serial(positions[None], np.zeros(1, np.int64), tables, 0.0, 0.0, domain.resolution,
-                               radius, True, out, adjacency)
+        _batch_serial(positions[None], np.zeros(1, np.int64), tables, 0.0, 0.0, domain.resolution, radius, True,
+                      out, adjacency)
         np.testing.assert_array_equal(fast.mass, out[0, :, 0])
         np.testing.assert_array_equal(fast.cost, out[0, :, 6])
         np.testing.assert_array_equal(fast.centroid, out[0, :, 1:3])
@@ -735,18 +736,19 @@ def test_large_team_graph_is_the_delaunay_graph(case):
 
 def test_large_team_spread_over_threads_and_batched_equal_the_serial_kernel(monkeypatch):
     from coverage_env import geometry
+    from coverage_env.geometry.voronoi import _batch_serial
 
     domain, _, tables = mixture(0.1, 4)
     batch = np.stack([LARGE_TEAMS[case][:500] for case in LARGE_TEAMS])
     serial_out = np.empty((len(batch), 500, 7))
     serial_adjacency = np.zeros((len(batch), 500, 500), dtype=bool)
-    geometry._batch_serial(batch, np.zeros(len(batch), np.int64), tables, 0.0, 0.0, domain.resolution, 2.0, True,
-                           serial_out, serial_adjacency)
+    _batch_serial(batch, np.zeros(len(batch), np.int64), tables, 0.0, 0.0, domain.resolution, 2.0, True, serial_out,
+                  serial_adjacency)
     batched = cell_moments(batch, tables, domain.origin, domain.resolution, 2.0)  # >= 4: the parallel batch
     np.testing.assert_array_equal(batched.mass, serial_out[..., 0])
     np.testing.assert_array_equal(batched.cost, serial_out[..., 6])
     np.testing.assert_array_equal(batched.adjacency, serial_adjacency)
-    monkeypatch.setattr(geometry, "_spread_threads", lambda robot_rows: 3)
+    monkeypatch.setattr(geometry.dispatch, "_spread_threads", lambda robot_rows: 3)
     for b in range(len(batch)):
         spread = cell_moments(batch[b], tables, domain.origin, domain.resolution, 2.0)
         np.testing.assert_array_equal(spread.centroid, serial_out[b, :, 1:3])
