@@ -29,6 +29,22 @@ _BATCH_THREADS = 4
 _threads_started = False
 
 
+def _run_kernel(serial, spread, batched, arguments: tuple, batch: int, robot_rows: int | None) -> None:
+    """Run one of a kernel's three forms on `arguments`: `spread` (the robots over numba's
+    threads, their count appended to the arguments) where `robot_rows` reaches
+    `_LARGE_CONFIGURATION`, else `batched` (the configurations over the threads) for a `batch` of
+    at least `_BATCH_THREADS`, else `serial`. `robot_rows` None: this call does not spread;
+    `batched` None: the kernel never batches."""
+    threads = 1 if robot_rows is None else _spread_threads(robot_rows)
+    if threads > 1:
+        spread(*arguments, threads)
+    elif batched is not None and batch >= _BATCH_THREADS:
+        _start_threads()
+        batched(*arguments)
+    else:
+        serial(*arguments)
+
+
 def _spread_threads(robot_rows: int) -> int:
     """How many threads a kernel spreads robots over: numba's thread count once its `robot_rows`
     reach `_LARGE_CONFIGURATION`, else 1."""

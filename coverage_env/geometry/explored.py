@@ -14,10 +14,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from coverage_env.geometry import dispatch
 from coverage_env.geometry.candidates import _grid, _owners
 from coverage_env.geometry.cells import _cell, _cell_bounds, _cell_workspace, _polygon, _reset_bounds, _row_interval
-from coverage_env.geometry.dispatch import _BATCH_THREADS, _raster_slots, _start_threads
+from coverage_env.geometry.dispatch import _BATCH_THREADS, _raster_slots, _run_kernel
 from coverage_env.geometry.raster import _raster_shape, _row_integrals
 
 #: Columns of `explored_moments`' per-robot output: mass, x and y moments (per unit row width),
@@ -128,14 +127,8 @@ def explored_moments(
     arguments = (positions, slots, tables, intervals, counts, np.asarray(unknown, dtype=np.float64), float(origin[0]),
                  float(origin[1]), float(resolution), bool(own), float(comm_radius), int(window_pixels), light, out)
     rows = window_pixels if window_pixels > 0 else tables.shape[2]
-    threads = dispatch._spread_threads(batch * n * rows) if batch < _BATCH_THREADS else 1
-    if threads > 1:
-        _explored_spread(*arguments, threads)
-    elif batch >= _BATCH_THREADS:
-        _start_threads()
-        _explored_batch(*arguments)
-    else:
-        _explored_serial(*arguments)
+    _run_kernel(_explored_serial, _explored_spread, _explored_batch, arguments, batch,
+                batch * n * rows if batch < _BATCH_THREADS else None)
     mass = np.empty((batch, n))
     centroid = np.empty((batch, n, 2))
     _explored_centroids(positions, slots, light, float(resolution), out, mass, centroid)

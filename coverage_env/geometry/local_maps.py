@@ -6,7 +6,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from coverage_env.geometry import dispatch
+from coverage_env.geometry.dispatch import _run_kernel
 
 #: Channels of `CoverageSim.map_observations`: explored map, neighbours' Δx and Δy, boundary,
 #: explored share.
@@ -41,11 +41,7 @@ def local_maps(positions: np.ndarray, sums: np.ndarray, intervals: np.ndarray, c
     arguments = (positions, sums, intervals, counts, np.asarray(unknown, dtype=np.float64),
                  np.asarray(scale, dtype=np.float64), float(origin[0]), float(origin[1]), float(resolution), int(window),
                  int(pooled), maps)
-    threads = dispatch._spread_threads(batch * n * window)
-    if threads > 1:
-        _local_maps_spread(*arguments, threads)
-    else:
-        _local_maps(*arguments)
+    _run_kernel(_local_maps, _local_maps_spread, None, arguments, batch, batch * n * window)
     _neighbour_maps(positions, float(comm_radius), float(resolution), maps)
     return maps
 

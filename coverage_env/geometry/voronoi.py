@@ -8,10 +8,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from coverage_env.geometry import dispatch
 from coverage_env.geometry.candidates import _grid, _owners
 from coverage_env.geometry.cells import _cell, _cell_bounds, _cell_workspace, _reset_bounds, _row_interval
-from coverage_env.geometry.dispatch import _BATCH_THREADS, _raster_slots, _start_threads, _take
+from coverage_env.geometry.dispatch import _raster_slots, _run_kernel, _start_threads, _take
 from coverage_env.geometry.raster import _edge, _raster_box, _raster_shape, _row_integrals
 
 # Per robot, the kernel writes these columns of its output row.
@@ -84,14 +83,8 @@ def cell_moments(
     adjacency = np.zeros((batch, n_robots, n_robots), dtype=np.bool_)
     arguments = (positions, slots, tables, float(origin[0]), float(origin[1]), float(resolution),
                  float(sensing_radius), bool(graph), out, adjacency, bool(square))
-    threads = dispatch._spread_threads(n_robots * tables.shape[2]) if batch == 1 else 1
-    if threads > 1:
-        _single_large(*arguments, threads)
-    elif batch >= _BATCH_THREADS:
-        _start_threads()
-        _batch_parallel(*arguments)
-    else:
-        _batch_serial(*arguments)
+    _run_kernel(_batch_serial, _single_large, _batch_parallel, arguments, batch,
+                n_robots * tables.shape[2] if batch == 1 else None)
     moments = CellMoments(
         mass=out[..., _MASS],
         centroid=out[..., _CX:_CY + 1],
