@@ -7,9 +7,10 @@ OUT ?= runs/main
 # The one torch pin: the version the shipped checkpoints were trained with (their `torch_version`).
 TORCH := torch==2.13.0
 CCVENV ?= ccvenv
+BMVENV ?= .venv-benchmarl
 PYTEST := SDL_VIDEODRIVER=dummy MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto --dist loadfile
 
-.PHONY: setup run check test bench ccvenv print-torch clean
+.PHONY: setup run check test test-benchmarl bench ccvenv clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +28,16 @@ check: setup
 test: setup
 	$(PYTEST)
 
+# BenchMARL needs torchrl < 0.12, so it gets a venv of its own (docs/marl.md): the third-party
+# recipe tests run there against BenchMARL and torchrl 0.11.
+$(BMVENV)/bin/activate:
+	$(PYTHON) -m venv $(BMVENV)
+	$(BMVENV)/bin/pip install --upgrade pip
+	$(BMVENV)/bin/pip install "$(TORCH)" -e ".[benchmarl,render]" pytest
+
+test-benchmarl: $(BMVENV)/bin/activate
+	SDL_VIDEODRIVER=dummy MPLBACKEND=Agg $(BMVENV)/bin/python -m pytest -q tests/test_marl_recipes.py
+
 bench: setup
 	$(BIN)/python -m benchmarks perf
 
@@ -35,9 +46,5 @@ ccvenv:
 	$(PYTHON) -m venv $(CCVENV)
 	$(CCVENV)/bin/pip install "$(TORCH)" torch_geometric coverage-control==1.3.1
 
-# The torch pin, for a venv of its own (docs/marl.md's BenchMARL venv).
-print-torch:
-	@echo "$(TORCH)"
-
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) $(BMVENV) runs
