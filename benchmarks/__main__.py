@@ -1,7 +1,8 @@
 """`python -m benchmarks COMMAND`: experiments, baselines and performance figures.
 
-Commands: main (the README's main job), baselines, perf, calibrate, exploration, and the paper's
-experiments exp1-exp4, qualitative and all.
+Commands: main (the README's main job), baselines, perf, calibrate, exploration, coveragecontrol
+(the large-world task), marl (TorchRL's MAPPO on CoverageRL-v0), and the paper's experiments
+exp1-exp4, qualitative and all.
 """
 
 from __future__ import annotations

@@ -47,6 +47,20 @@ class SeedRange:
             raise ValueError(f"{self.name} seeds hold {self.size}: cannot take {count} from offset {offset}")
         return range(self.first + offset, self.first + offset + count)
 
+    def cycle(self, start: int, count: int, skip: int = 0) -> list[range]:
+        """The `count` seeds after the first `skip` from `start` on, going round the range (past its
+        last seed comes its first): one range, or two where they wrap, or the whole range where
+        `count` covers it. `ValueError` for a `start` outside the range."""
+        last = self.first + self.size - 1
+        if not self.first <= start <= last:
+            raise ValueError(f"seed {start} is not one of the {self.name} seeds {self.first}..{last}")
+        if count >= self.size:
+            return [self.seeds()]
+        offset = (start - self.first + skip) % self.size
+        if offset + count <= self.size:
+            return [self.seeds(count, offset)]
+        return [self.seeds(offset=offset), self.seeds(offset + count - self.size)]
+
 
 TRAINING = SeedRange("training", 0, 1_000_000)
 TEST = SeedRange("test", 10_000, 100)

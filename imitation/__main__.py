@@ -29,8 +29,8 @@ architecture and settings, the state file of `rl --resume`) and the seeds it wil
 (`coverage_env.seeds.check_seed_use`), and refuses a mismatch with one line naming it.
 
 Every run that writes holds the writer lock (`imitation.dataset.writer_lock`) of its output folder
-(`generate`: the dataset folder; `train`, `dagger`, `gain --write`: the checkpoint's folder, and
-`dagger` also the rollouts' folder): a second run writing there is refused while the first is alive.
+(`generate`: the dataset folder; `train`, `dagger`, `rl`, `gain --write`: the checkpoint's folder,
+and `dagger` also the rollouts' folder): a second run writing there is refused while the first is alive.
 """
 
 from __future__ import annotations
@@ -243,6 +243,7 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
                   samples=record["samples"] + len(seeds) * states,
                   seed_ranges=[*record["seed_ranges"], [seeds.start, seeds.stop - 1]])
     config = _train_config(args)
+    config.symmetries(env_config)  # an augmentation the world lacks, refused before any work
     with ExitStack() as locks:
         for folder in {path.resolve(): path for path in (args.out.parent, rollouts)}.values():
             locks.enter_context(writer_lock(folder))
@@ -402,7 +403,8 @@ def _rl_setup(args: argparse.Namespace, config: RLConfig) -> tuple:
         gain = 1.0 if args.gain is None else args.gain
         edge_radius = None
     first, count = config.validation_seeds
-    check_seed_use({"rl training": range(config.first_seed, config.first_seed + config.num_envs * config.iterations)},
+    training = config.training_seeds(config.num_envs * config.iterations)
+    check_seed_use({f"rl training ({i})": seeds for i, seeds in enumerate(training)},
                    {"validation": range(first, first + count)}, learned)
     record = run_record(model, env_config, config, gain, edge_radius)
     state = args.out.with_suffix(".state.pt")

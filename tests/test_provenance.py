@@ -144,14 +144,28 @@ def test_every_command_checks_its_seeds_before_any_work(trained, tmp_path, capsy
                     "--episodes-per-round", "1", "--validation-first-seed", "0", "--validation-episodes", "2",
                     "--out", str(tmp_path / "m.pt")], capsys, tmp_path)
     assert "overlap the validation seeds 0..1" in err
-    err = _refused(["rl", "--out", str(tmp_path / "m.pt"), "--first-seed", "1999998", "--num-envs", "4",
-                    "--iterations", "1"], capsys, tmp_path)
-    assert "rl training seeds 1999998..2000001 overlap the validation seeds 2000000..2000255" in err
-    # With the defaults (B = 256 from 1,100,000), 3,516 iterations reach the validation seeds.
-    _refused(["rl", "--out", str(tmp_path / "m.pt"), "--iterations", "3516"], capsys, tmp_path)
+    err = _refused(["rl", "--out", str(tmp_path / "m.pt"), "--validation-first-seed", "1100100", "--iterations", "1"],
+                   capsys, tmp_path)
+    assert "overlap the validation seeds 1100100..1100355" in err
     err = _refused(["gain", "--checkpoint", str(trained / "bc.pt"), "--gains", "1", "--episodes", "2",
                     "--first-seed", "1"], capsys, tmp_path)
     assert "gain selection seeds 1..2 overlap" in err and "training data" in err
+
+
+def test_rl_training_seeds_go_round_their_role_and_never_reach_validation():
+    from coverage_env.seeds import RL_TRAINING, VALIDATION, check_seed_use
+    from imitation.rl import RLConfig
+
+    config = RLConfig(first_seed=1_999_998, num_envs=4)
+    assert config.training_seeds(4) == [range(1_999_998, 2_000_000), range(1_100_000, 1_100_002)]
+    assert config.training_seeds(4, skip=4) == [range(1_100_002, 1_100_006)]
+    assert RLConfig().training_seeds(256, skip=256) == [range(1_100_256, 1_100_512)]  # no wrap: as before
+    # The budget of the shipped runs' recorded commands covers the whole role, and is accepted.
+    long = RLConfig(num_envs=256, iterations=100_000, first_seed=1_900_000)
+    assert long.training_seeds(256 * 100_000) == [RL_TRAINING.seeds()]
+    check_seed_use({"rl training": RL_TRAINING.seeds()}, {"validation": VALIDATION.seeds(1024)})
+    with pytest.raises(ValueError, match=r"first_seed=1099999: must be one of the rl training seeds"):
+        RLConfig(first_seed=1_099_999)
 
 
 def test_an_evaluation_on_seeds_a_model_was_trained_or_chosen_on_is_refused(tmp_path):
@@ -339,7 +353,7 @@ def test_the_pipeline_either_records_everything_or_refuses_in_one_line(capsys):
             if "rl-k-hops" in faults:
                 assert "conflicts with" in _refused([*rl, "--k-hops", str(k_hops + 1)], capsys, folder)
             if "rl-seeds" in faults:
-                assert "overlap" in _refused([*rl, "--first-seed", "1999999"], capsys, folder)
+                assert "overlap" in _refused([*rl, "--validation-first-seed", "1100001"], capsys, folder)
             main(rl)
 
             records = {name: load_checkpoint(folder / f"{name}.pt")[1] for name in ("bc", "dagger", "rl")}

@@ -57,7 +57,7 @@ class RLConfig:
     """Credit assignment: "team", every robot gets the team reward and the critic gives one value
     per environment; or "robot", robot i gets its own Voronoi cell's term of the reward (with
     "delta", minus the change of its cell's cost) and the critic one value per robot, so GAE runs
-    per robot. Lower variance, but biased (see imitation.rl's doc)."""
+    per robot. Lower variance, but biased (see imitation.rl.ppo's docstring)."""
     reward_scale: float = field(default=0.1, metadata={"type": positive_float})
     """Factor on the rewards the critic and GAE see."""
     critic_hidden: int = field(default=256, metadata={"type": positive_int})
@@ -69,7 +69,9 @@ class RLConfig:
     bc_decay: float = field(default=0.5, metadata={"type": fraction})
     """Fraction of the budget over which `bc_coef` decays linearly to 0, in (0, 1]."""
     first_seed: int = field(default=RL_TRAINING.first, metadata={"type": nonnegative_int})
-    """Training episodes use seeds first_seed, first_seed + 1, ... (B per iteration)."""
+    """Training episodes use seeds first_seed, first_seed + 1, ... (B per iteration), going round
+    `coverage_env.seeds.RL_TRAINING` (which must hold `first_seed`): a long budget revisits training
+    episodes, never another role's (`training_seeds`)."""
     validation_seeds: tuple[int, int] = (VALIDATION.first, 256)
     """(first seed, count) of the fixed validation set for selection and the learning curve."""
     eval_every: int = field(default=5, metadata={"type": positive_int})
@@ -95,5 +97,13 @@ class RLConfig:
             "reward_mode": (lambda v: v in ("delta", "coverage"), "must be 'delta' or 'coverage'"),
             "credit": (lambda v: v in ("team", "robot"), "must be 'team' or 'robot'"),
             "minutes": (lambda v: v is None or (is_real(v) and 0 < v < math.inf), "must be None or a finite number > 0"),
+            "first_seed": (lambda v: is_int(v) and RL_TRAINING.first <= v < RL_TRAINING.first + RL_TRAINING.size,
+                           f"must be one of the {RL_TRAINING.name} seeds {RL_TRAINING.first}.."
+                           f"{RL_TRAINING.first + RL_TRAINING.size - 1}"),
         })
         self.validation_seeds = tuple(int(v) for v in self.validation_seeds)
+
+    def training_seeds(self, episodes: int, skip: int = 0) -> list[range]:
+        """The seed ranges of `episodes` training episodes after the first `skip` (iteration i's B
+        are ``training_seeds(B, i·B)``; a whole budget's ``training_seeds(B·iterations)``)."""
+        return RL_TRAINING.cycle(self.first_seed, episodes, skip)

@@ -10,11 +10,10 @@ from typing import Any
 import torch
 from torch import nn
 
+from coverage_env.torchrl_env import GROUP
 from imitation.rl.config import RLConfig
 from policies.gnn import CoverageGNN, shift_operator
 
-#: The agent group of the env `train_ppo` builds (`CoverageTorchRLEnv`'s ``group``).
-GROUP = "robot"
 
 
 def limit_speed(mu: torch.Tensor, max_speed: float) -> torch.Tensor:

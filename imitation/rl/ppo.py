@@ -43,7 +43,8 @@ Algorithm (TorchRL's pieces: `coverage_env.torchrl_env.CoverageTorchRLEnv`, `Pro
   critic separately), linear learning-rate decay to 0 over the budget (iterations or minutes,
   whichever ends first), an optional behaviour-cloning term ``bc_coef · ‖m − m_init‖²`` to the
   initial policy's mean, decayed linearly to 0 over the first `bc_decay` of the budget.
-* Every iteration resets all B envs to episodes of consecutive seeds (``first_seed + i·B + b``)
+* Every iteration resets all B envs to episodes of consecutive seeds (``first_seed + i·B + b``,
+  going round `coverage_env.seeds.RL_TRAINING`: `RLConfig.training_seeds`)
   and collects one full episode each (B·T steps); the mean final J of a fixed validation set
   (deterministic mean policy, `validation_seeds`) is measured every `eval_every` iterations and the
   best model by it is kept (selection on validation seeds only).
@@ -240,7 +241,7 @@ def train_ppo(
             opt.param_groups[0]["lr"] = lr * (1.0 - frac)
         bc = config.bc_coef * max(0.0, 1.0 - frac / config.bc_decay)
         tick = time.perf_counter()
-        seeds = [config.first_seed + it * config.num_envs + b for b in range(config.num_envs)]
+        seeds = [seed for part in config.training_seeds(config.num_envs, it * config.num_envs) for seed in part]
         data = _collect(env, actor, seeds, horizon, config.reward_scale, gae, initial_net if bc > 0 else None,
                         actor_keys)
         collect_s = time.perf_counter() - tick

@@ -173,8 +173,8 @@ def rl_metadata(env_config: CoverageConfig, result: RLResult, config: RLConfig, 
     """The checkpoint metadata of an RL model (`imitation.provenance.checkpoint_metadata`): its own
     episodes as the data, gain 1 (the initial gain is folded in), the model's `edge_radius`, the
     initial checkpoint with its weights' sha256, training and data, and "rl"."""
-    seeds_used = [config.first_seed, config.first_seed + result.env_steps // env_config.max_cycles - 1]
-    data = {"episodes": result.env_steps // env_config.max_cycles, "seed_ranges": [seeds_used],
+    episodes = result.env_steps // env_config.max_cycles
+    data = {"episodes": episodes, "seed_ranges": [[seeds.start, seeds.stop - 1] for seeds in config.training_seeds(episodes)],
             "samples": result.env_steps * env_config.n_robots, "folders": []}
     initial_metadata = initial_metadata or {}
     extra = {
