@@ -36,7 +36,7 @@ $(BMVENV)/bin/activate:
 	$(BMVENV)/bin/pip install "$(TORCH)" -e ".[benchmarl,render]" pytest
 
 test-benchmarl: $(BMVENV)/bin/activate
-	SDL_VIDEODRIVER=dummy MPLBACKEND=Agg $(BMVENV)/bin/python -m pytest -q tests/test_marl_recipes.py
+	SDL_VIDEODRIVER=dummy MPLBACKEND=Agg $(BMVENV)/bin/python -m pytest -q tests/benchmarks/test_marl_recipes.py
 
 bench: setup
 	$(BIN)/python -m benchmarks perf

@@ -19,7 +19,7 @@ those its domain and fixed density, if any, have (`world_symmetries`, which asks
 sensing and the map windows snap to the nearest grid point, so a transformed state's maps equal
 the transformed maps exactly; its features and the expert's actions do so for the mirror images,
 and for a swap of x and y up to the cell moments' discretization (the kernel integrates raster
-rows, along x, exactly in y): within about 1 % (`tests/test_augment.py` checks both on
+rows, along x, exactly in y): within about 1 % (`tests/imitation/test_augment.py` checks both on
 transformed worlds).
 """
 

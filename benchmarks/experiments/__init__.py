@@ -27,7 +27,7 @@ Options (every command): ``--out DIR`` (one folder per run; default ``runs/exper
 shipped checkpoints), ``--train-episodes`` / ``--epochs`` (override the mode's training sizes),
 ``--workers`` (data-generation processes), ``--no-progress``.
 
-``--tiny`` (hidden from ``--help``; for CI and `tests/test_experiments.py`): 2 trials of 6 steps,
+``--tiny`` (hidden from ``--help``; for CI and `tests/benchmarks/test_experiments.py`): 2 trials of 6 steps,
 datasets of 4 expert episodes (expert M = 2), 1 epoch; it never uses the shipped checkpoints (their
 env config has T = 64), so every model, K = 0, 1, 2 included, is trained into ``--models``. The
 numbers it prints mean nothing; it checks that every figure and table is produced.

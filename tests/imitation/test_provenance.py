@@ -24,7 +24,7 @@ from imitation.train import TrainConfig, final_reward  # noqa: E402
 from policies.gnn import CoverageGNN, GNNConfig, GNNPolicy, load_checkpoint, save_checkpoint  # noqa: E402
 from tests.envs import EXPERT, SMALL  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: SMALL with a finite communication range (for edge weights relative to it).
 RANGED = SMALL.replace(comm_radius=20.0)
 #: The smallest PPO run: one iteration of two episodes, validated on two.

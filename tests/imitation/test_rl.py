@@ -22,7 +22,7 @@ from imitation.rl import RLConfig, fold_gain, limit_speed, rl_metadata, train_pp
 from imitation.train import TrainingDiverged, final_rewards  # noqa: E402
 from policies.gnn import GNNPolicy, load_checkpoint, save_checkpoint  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHORT = CoverageConfig(max_cycles=16)
 
 

@@ -1,6 +1,6 @@
 """`python -m imitation rl`'s command line: its PPO options are made from `RLConfig`
 (`coverage_env.cli.add_dataclass_arguments`), and every recorded command (the shipped RL
-checkpoints' metadata, docs/rl.md, tests/test_rl.py) still gives the RLConfig the former
+checkpoints' metadata, docs/rl.md, tests/imitation/test_rl.py) still gives the RLConfig the former
 hand-written parser gave."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from imitation.__main__ import _parser, _rl_config, _rl_from_scratch, main
 from imitation.rl import RLConfig
 from policies.gnn import GNNConfig, load_checkpoint
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 #: `dataclasses.asdict(RLConfig)` of `rl --out m.pt`, as the hand-written parser (before the
 #: options were made from RLConfig) built it.
@@ -55,7 +55,7 @@ CHECKPOINTS = {
 
 COMMON = ("--num-envs 256 --iterations 100000 --critic-lr 1e-3 --critic-warmup 10 --init-std 0.15 --entropy 0 "
           "--eval-every 5 --validation-episodes 256 --threads 1")
-#: The commands of docs/rl.md (`$COMMON` written out) and of tests/test_rl.py's CLI run, and one
+#: The commands of docs/rl.md (`$COMMON` written out) and of tests/imitation/test_rl.py's CLI run, and one
 #: with every old option -> the old parser's RLConfig, as changes to OLD_DEFAULTS.
 RECORDED = {
     "docs: fine-tune": (
@@ -105,7 +105,7 @@ RECORDED = {
          "--first-seed 1500000 --threads 1 --log runs/rl/mappo/log.csv --curve runs/rl/mappo/curve.png"),
         {"num_envs": 128, "iterations": 100000, "minutes": 15.0, "first_seed": 1500000,
          "validation_seeds": (2000000, 128), "threads": 1}),
-    "tests/test_rl.py": (
+    "tests/imitation/test_rl.py": (
         ("--out m.pt --max-cycles 8 --num-envs 4 --iterations 6 --minibatch 16 --epochs 2 --validation-episodes 4 "
          "--eval-every 2 --threads 1 --log m.csv"),
         {"num_envs": 4, "iterations": 6, "epochs": 2, "minibatch": 16, "validation_seeds": (2000000, 4),

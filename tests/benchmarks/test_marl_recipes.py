@@ -225,7 +225,7 @@ def test_docs_quote_the_marl_results_file():
     import json
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     results = json.loads((root / "results/marl/results.json").read_text())
     text = (root / "docs/marl.md").read_text()
     assert f"**{results['lloyd_return']:.3f}**" in text
