@@ -27,6 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from coverage_env.extras import require
+from coverage_env.geometry import cell_polygons
 
 RENDER_MODES = ("human", "rgb_array")
 CAPTION_HEIGHT = 22
@@ -89,7 +90,7 @@ class Renderer:
             self._paint_density(density)
         surface.blit(self._heatmap, (0, 0))
         positions = env.positions
-        for cell in voronoi_cells(positions, env.sim.domain.bounds):
+        for cell in cell_polygons(positions, env.sim.domain.bounds):
             if cell is not None:
                 pygame.draw.aalines(surface, _VORONOI, True, self._to_screen(cell).tolist())
         if self._overlay is not None:
@@ -196,56 +197,6 @@ class Renderer:
             text += f"    peaks covered {peaks:.0%}"
         label = self._font.render(text, True, _INK)
         surface.blit(label, (6, map_height + (CAPTION_HEIGHT - label.get_height()) // 2))
-
-
-def voronoi_cells(positions: np.ndarray, bounds: Sequence[float]) -> list[np.ndarray | None]:
-    """Voronoi cells of `positions` (N, 2) within the box `bounds` = (x0, y0, x1, y1).
-
-    Each cell is the box clipped by the bisector half-planes of the other robots, a (V, 2) convex
-    polygon; a robot coincident with a lower-indexed one gets None (ties go to the lower index,
-    as in the kernel). Only robots within twice the cell's current radius can cut it, so each cell
-    is clipped by its nearby robots only. Works for any N >= 1, collinear robots included.
-    """
-    positions = np.asarray(positions, dtype=float)
-    x0, y0, x1, y1 = (float(b) for b in bounds)
-    box = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-    tolerance = 1e-12 * max(x1 - x0, y1 - y0)
-    distances = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
-    cells: list[np.ndarray | None] = []
-    for i, (px, py) in enumerate(positions.tolist()):
-        cell: list[tuple[float, float]] | None = box
-        reach = max(math.hypot(vx - px, vy - py) for vx, vy in box)
-        for j in np.argsort(distances[i], kind="stable").tolist():
-            gap = distances[i, j]
-            if j == i:
-                continue
-            if gap > 2.0 * reach:
-                break
-            if gap <= tolerance:
-                if j < i:
-                    cell = None
-                    break
-                continue
-            qx, qy = positions[j]
-            ax, ay = qx - px, qy - py
-            cell = _clip(cell, ax, ay, ax * (px + qx) / 2 + ay * (py + qy) / 2)
-            reach = max(math.hypot(vx - px, vy - py) for vx, vy in cell)
-        cells.append(None if cell is None else np.array(cell))
-    return cells
-
-
-def _clip(polygon: list[tuple[float, float]], ax: float, ay: float, bound: float) -> list[tuple[float, float]]:
-    """Sutherland-Hodgman: the part of a convex polygon where ax * x + ay * y <= bound."""
-    clipped = []
-    for k, (px, py) in enumerate(polygon):
-        qx, qy = polygon[(k + 1) % len(polygon)]
-        fp, fq = ax * px + ay * py - bound, ax * qx + ay * qy - bound
-        if fp <= 0:
-            clipped.append((px, py))
-        if (fp <= 0) != (fq <= 0):
-            t = fp / (fp - fq)
-            clipped.append((px + t * (qx - px), py + t * (qy - py)))
-    return clipped
 
 
 def save_gif(frames: Sequence[np.ndarray], path: str, fps: int = 8) -> None:

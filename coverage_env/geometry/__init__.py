@@ -59,13 +59,14 @@ from coverage_env.geometry.explored import (ZERO_MASS_FRACTION, explore, explore
                                             grow_intervals, window_bounds)
 from coverage_env.geometry.graph import edge_list, limit_range, neighbour_lists
 from coverage_env.geometry.local_maps import MAP_CHANNELS, local_maps
-from coverage_env.geometry.voronoi import CellMoments, cell_moments, lloyd_iterations
+from coverage_env.geometry.voronoi import CellMoments, cell_moments, cell_polygons, lloyd_iterations
 
 __all__ = [
     "MAP_CHANNELS",
     "ZERO_MASS_FRACTION",
     "CellMoments",
     "cell_moments",
+    "cell_polygons",
     "edge_list",
     "explore",
     "explored_mask",

@@ -9,7 +9,7 @@ import numba
 import numpy as np
 
 from coverage_env.geometry.candidates import _grid, _owners
-from coverage_env.geometry.cells import _cell, _cell_bounds, _cell_workspace, _reset_bounds, _row_interval
+from coverage_env.geometry.cells import _cell, _cell_bounds, _cell_workspace, _polygon, _reset_bounds, _row_interval
 from coverage_env.geometry.dispatch import _raster_slots, _run_kernel, _start_threads, _take
 from coverage_env.geometry.raster import _edge, _raster_box, _raster_shape, _row_integrals
 
@@ -353,3 +353,28 @@ def _batch_parallel(positions, slots, tables, x0, y0, h, radius, graph, out, adj
 def _single_large(positions, slots, tables, x0, y0, h, radius, graph, out, adjacency, square, threads):
     _one_large_configuration(positions[0], tables[slots[0]], x0, y0, h, radius, graph, out[0], adjacency[0],
                              threads, square)
+
+
+def cell_polygons(positions: np.ndarray, bounds) -> list[np.ndarray | None]:
+    """The Voronoi cells of `positions` (N, 2) within the box `bounds` = (x0, y0, x1, y1), each a
+    (V, 2) convex polygon clipped by the kernel's own routine (`cells._polygon`); None for a robot
+    that a coincident lower index owns (the kernel's tie rule). For drawing: O(N²)."""
+    p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
+    x0, y0, x1, y1 = (float(b) for b in bounds)
+    counts, xs, ys = _polygons(p, x0, y0, x1, y1, _owners(p))
+    return [np.stack([xs[i, :c], ys[i, :c]], axis=1) if c else None for i, c in enumerate(counts.tolist())]
+
+
+@numba.njit(cache=True)
+def _polygons(p, x0, y0, x1, y1, owner):
+    """Every robot's `_polygon`: vertex counts (N,) and coordinates (N, N + 4) each."""
+    n = p.shape[0]
+    counts = np.zeros(n, np.int64)
+    xs = np.zeros((n, n + 4))
+    ys = np.zeros((n, n + 4))
+    for i in range(n):
+        count, cx, cy = _polygon(i, p, x0, y0, x1, y1, owner)
+        counts[i] = count
+        xs[i, :count] = cx[:count]
+        ys[i, :count] = cy[:count]
+    return counts, xs, ys

@@ -12,7 +12,8 @@ pytest.importorskip("pygame")
 from coverage_env import coverage_v0
 from coverage_env.domain import l_shaped_room
 from coverage_env.env import CoverageEnv
-from coverage_env.rendering import CAPTION_HEIGHT, Renderer, record_episode, save_gif, voronoi_cells
+from coverage_env.geometry import cell_polygons
+from coverage_env.rendering import CAPTION_HEIGHT, Renderer, record_episode, save_gif
 
 
 def _step(env: CoverageEnv) -> None:
@@ -170,12 +171,13 @@ def _inside(polygon: np.ndarray, point: np.ndarray, tolerance: float = 1e-9) -> 
         [[1.0, 1.0], [3.0, 7.0]],
         [[1.0, 5.0], [2.0, 5.0], [3.0, 5.0], [4.0, 5.0]],  # collinear
         [[0.0, 0.0], [8.0, 40.0], [0.0, 40.0]],  # corners
+        np.random.default_rng(7).uniform([0, 0], [8, 40], size=(60, 2)).tolist(),
     ],
-    ids=["n1", "n2", "collinear", "corners"],
+    ids=["n1", "n2", "collinear", "corners", "random60"],
 )
 def test_voronoi_cells_tile_the_box(positions):
     bounds = (0.0, 0.0, 8.0, 40.0)
-    cells = voronoi_cells(np.array(positions), bounds)
+    cells = cell_polygons(np.array(positions), bounds)
     assert all(cell is not None for cell in cells)
     assert sum(_area(cell) for cell in cells) == pytest.approx(8.0 * 40.0)
     for q in np.random.default_rng(0).uniform([0, 0], [8, 40], size=(200, 2)):
@@ -184,7 +186,7 @@ def test_voronoi_cells_tile_the_box(positions):
 
 
 def test_voronoi_ties_go_to_the_lower_index():
-    cells = voronoi_cells(np.array([[2.0, 2.0], [5.0, 5.0], [2.0, 2.0]]), (0.0, 0.0, 8.0, 40.0))
+    cells = cell_polygons(np.array([[2.0, 2.0], [5.0, 5.0], [2.0, 2.0]]), (0.0, 0.0, 8.0, 40.0))
     assert cells[2] is None
     assert _area(cells[0]) + _area(cells[1]) == pytest.approx(320.0)
 
