@@ -48,7 +48,6 @@ from coverage_env.cli import (
     existing_file,
     existing_folder,
     field_docstrings,
-    fraction,
     nonnegative_int,
     one_line_errors,
     output_file,
@@ -59,11 +58,11 @@ from coverage_env.cli import (
 from coverage_env.config import CoverageConfig
 from coverage_env.coveragecontrol import coveragecontrol_fields
 from coverage_env.files import FolderInUse, writer_lock
-from coverage_env.seeds import DAGGER, TRAINING, VALIDATION, check_seed_use
-from imitation.dagger import dagger
+from coverage_env.seeds import check_seed_use
+from imitation.dagger import DaggerConfig, dagger
 from imitation.device import add_device_argument, device_description, resolve_device
-from imitation.dataset import EXPERTS, generate, load, read_manifests, with_area_offsets
-from imitation.gain import select_action_gain
+from imitation.dataset import GenerateConfig, generate, load, read_manifests, with_area_offsets
+from imitation.gain import GainConfig, select_action_gain
 from imitation.provenance import (
     check_architecture_options,
     check_env_config,
@@ -76,7 +75,6 @@ from imitation.provenance import (
 )
 from imitation.rl import RLConfig, read_state, rl_metadata, run_record, train_ppo
 from imitation.train import TrainConfig, TrainingDiverged, train_bc
-from policies.expert import N_RUNS
 from policies.gnn import RESERVED_METADATA, GNNConfig, load_checkpoint, save_checkpoint
 from policies.gnn.config import COVERAGECONTROL as GNN_COVERAGECONTROL
 
@@ -119,16 +117,9 @@ def _parser() -> argparse.ArgumentParser:
     gen = commands.add_parser("generate", help="expert rollouts into a sharded dataset (resumable)")
     gen.add_argument("--out", type=output_folder, required=True)
     gen.add_argument("--episodes", type=positive_int, required=True)
-    gen.add_argument("--shard-size", type=positive_int, default=50)
-    gen.add_argument("--first-seed", type=nonnegative_int, default=TRAINING.first)
-    gen.add_argument("--workers", type=positive_int, default=None, help="local processes (default: all cores)")
     gen.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
                      help="run on Ray: no ADDRESS starts a local instance, else ray.init(address=ADDRESS)")
-    gen.add_argument("--expert", choices=EXPERTS, default="ExpertPolicy",
-                     help="the labeler: ExpertPolicy (best-of-M + Hungarian, default) or ClairvoyantCVT "
-                          "(CoverageControl's clairvoyant, which LPAC imitates)")
-    gen.add_argument("--expert-runs", type=positive_int, default=N_RUNS, help="M, random starts of ExpertPolicy")
-    gen.add_argument("--sample-every", type=positive_int, default=1, help="keep every k-th state (default 1: all)")
+    add_dataclass_arguments(gen, GenerateConfig, title="generation (GenerateConfig fields)")
     _env_arguments(gen)
 
     train = commands.add_parser("train", help="behaviour cloning")
@@ -148,27 +139,14 @@ def _parser() -> argparse.ArgumentParser:
                      help="expert datasets to aggregate with")
     dag.add_argument("--init", type=existing_file, required=True, help="checkpoint to start from")
     dag.add_argument("--out", type=output_file(".pt"), required=True, help="checkpoint path (.pt)")
-    dag.add_argument("--rounds", type=positive_int, default=3)
-    dag.add_argument("--episodes-per-round", type=positive_int, default=500)
-    dag.add_argument("--first-seed", type=nonnegative_int, default=DAGGER.first,
-                     help="seeds of the rollouts (keep apart from data)")
     dag.add_argument("--rollouts", type=output_folder, default=None, help="where to keep the relabelled rollouts")
-    dag.add_argument("--beta", type=fraction, default=0.0,
-                     help="round i drives with the expert with probability beta^(i+1) (default 0: the GNN alone)")
-    dag.add_argument("--validation-episodes", type=nonnegative_int, default=0,
-                     help="score every round by mean final J on this many held-out episodes and keep the best")
-    dag.add_argument("--validation-first-seed", type=nonnegative_int, default=VALIDATION.first)
-    dag.add_argument("--action-gain", type=positive_float, default=1.0,
-                     help="gain on the GNN's outputs while it drives and is scored (default 1, the raw outputs: "
-                          "with the shipped models' gains in the loop DAgger made them worse); choose the deployed "
-                          "gain afterwards with `gain`")
+    add_dataclass_arguments(dag, DaggerConfig, title="DAgger (DaggerConfig fields)")
     _train_arguments(dag)
 
     gain = commands.add_parser("gain", help="choose a checkpoint's action gain on held-out episodes")
     gain.add_argument("--checkpoint", type=existing_file, required=True)
     gain.add_argument("--gains", type=positive_float, nargs="+", required=True, help="candidate gains")
-    gain.add_argument("--episodes", type=positive_int, default=2000)
-    gain.add_argument("--first-seed", type=nonnegative_int, default=VALIDATION.first, help="seeds of the held-out episodes")
+    add_dataclass_arguments(gain, GainConfig, title="sweep (GainConfig fields)")
     gain.add_argument("--write", action="store_true", help="store the best gain in the checkpoint's metadata")
     add_device_argument(gain)
     _rl_arguments(commands.add_parser("rl", help="PPO: MAPPO from scratch, or fine-tuning of a checkpoint"))
@@ -188,11 +166,11 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _generate(args: argparse.Namespace, command: str) -> None:
-    check_seed_use({"dataset": range(args.first_seed, args.first_seed + args.episodes)})
-    expert = {"n_runs": args.expert_runs} if args.expert == "ExpertPolicy" else {"policy": args.expert}
-    manifest = generate(args.out, _env_config(args), args.episodes, args.shard_size, args.first_seed,
-                        expert=expert, workers=args.workers, ray_address=args.ray or None,
-                        use_ray=args.ray is not None, sample_every=args.sample_every)
+    config = dataclass_from_arguments(GenerateConfig, args)
+    check_seed_use({"dataset": range(config.first_seed, config.first_seed + args.episodes)})
+    manifest = generate(args.out, _env_config(args), args.episodes, config.shard_size, config.first_seed,
+                        expert=config.expert_settings(), workers=config.workers, ray_address=args.ray or None,
+                        use_ray=args.ray is not None, sample_every=config.sample_every)
     print(f"{manifest['episodes']} episodes in {args.out}")
 
 
@@ -233,8 +211,8 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
     model, metadata = load_checkpoint(args.init)
     check_env_config(checkpoint_env_config(metadata), env_config, args.init, f"the data {' '.join(map(str, args.data))}")
     settings = policy_settings(metadata, args.init)
-    seeds = range(args.first_seed, args.first_seed + args.rounds * args.episodes_per_round)
-    validation = range(args.validation_first_seed, args.validation_first_seed + args.validation_episodes)
+    options = dataclass_from_arguments(DaggerConfig, args)
+    seeds, validation = options.rollout_seeds(), options.validation_seeds()
     check_seed_use({**data_seeds(args.data, manifests), "dagger rollout": seeds}, {"validation": validation},
                    learned_seeds(metadata, args.init))
     record = data_record(args.data, manifests)
@@ -248,18 +226,18 @@ def _dagger(args: argparse.Namespace, command: str) -> None:
         for folder in {path.resolve(): path for path in (args.out.parent, rollouts)}.values():
             locks.enter_context(writer_lock(folder))
         # load() inline: DAgger copies the data into its aggregate, and no second copy stays here.
-        result, rounds = dagger(model, load(args.data), env_config, args.rounds, args.episodes_per_round,
-                                args.first_seed, rollouts, config, expert=manifests[0].get("expert", {}),
-                                beta=args.beta, validation_seeds=validation, log_csv=args.log,
-                                tensorboard=args.tensorboard, action_gain=args.action_gain,
+        result, rounds = dagger(model, load(args.data), env_config, options.rounds, options.episodes_per_round,
+                                options.first_seed, rollouts, config, expert=manifests[0].get("expert", {}),
+                                beta=options.beta, validation_seeds=validation, log_csv=args.log,
+                                tensorboard=args.tensorboard, action_gain=options.action_gain,
                                 sample_every=manifests[0].get("sample_every", 1), edge_radius=settings["edge_radius"],
                                 device=resolve_device(args.device))
         extra = {"dagger_rounds": rounds, "validation_seeds": [validation.start, len(validation)],
                  "initial_checkpoint": str(args.init),
                  "initial_weights_sha256": metadata["weights_sha256"], "initial_training": metadata.get("training")}
         save_checkpoint(args.out, result.model, checkpoint_metadata(
-            env_config, record, result, config, command, {**settings, "action_gain": args.action_gain}, extra))
-    print(f"DAgger done ({args.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
+            env_config, record, result, config, command, {**settings, "action_gain": options.action_gain}, extra))
+    print(f"DAgger done ({options.rounds} rounds); best validation loss {result.best_val_loss:.5f}; wrote {args.out}")
 
 
 def _choose_gain(args: argparse.Namespace, command: str) -> None:
@@ -273,7 +251,7 @@ def _sweep_gains(args: argparse.Namespace, command: str) -> None:
     model, metadata = load_checkpoint(args.checkpoint)
     env_config = checkpoint_env_config(metadata)
     settings = policy_settings(metadata, args.checkpoint)
-    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    seeds = dataclass_from_arguments(GainConfig, args).seeds()
     check_seed_use({}, {"gain selection": range(seeds[0], seeds[-1] + 1)}, learned_seeds(metadata, args.checkpoint))
     device = resolve_device(args.device)
     best, table = select_action_gain(model.to(device), env_config, seeds, args.gains,

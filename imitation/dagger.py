@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 
-from coverage_env.config import CoverageConfig, is_int
+from coverage_env.cli import fraction, nonnegative_int, positive_float, positive_int
+from coverage_env.config import CoverageConfig, check_fields, is_int, is_real
+from coverage_env.seeds import DAGGER, VALIDATION
 from imitation.dataset import make_expert, rollout, save_aggregate, with_area_offsets
 from imitation.train import (
     TrainConfig,
@@ -23,6 +26,43 @@ from imitation.train import (
     validation_loss,
 )
 from policies.gnn import CoverageGNN, GNNPolicy
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """The DAgger settings of ``python -m imitation dagger``, each an option of it (``--rounds``, ...)."""
+
+    rounds: int = field(default=3, metadata={"type": positive_int})
+    """DAgger rounds."""
+    episodes_per_round: int = field(default=500, metadata={"type": positive_int})
+    """Rollouts of the current GNN per round, relabelled by the expert."""
+    first_seed: int = field(default=DAGGER.first, metadata={"type": nonnegative_int})
+    """Seed of the first rollout (keep apart from the data's seeds)."""
+    beta: float = field(default=0.0, metadata={"type": fraction})
+    """Round i drives with the expert with probability beta^(i+1) (0: the GNN alone)."""
+    validation_episodes: int = field(default=0, metadata={"type": nonnegative_int})
+    """Score every round by mean final J on this many validation episodes and keep the best (0: the last)."""
+    validation_first_seed: int = field(default=VALIDATION.first, metadata={"type": nonnegative_int})
+    """Seed of the first validation episode."""
+    action_gain: float = field(default=1.0, metadata={"type": positive_float})
+    """Gain on the GNN's outputs while it drives and is scored (1, the raw outputs: with the shipped
+    models' gains in the loop DAgger made them worse); choose the deployed gain afterwards with `gain`."""
+
+    def __post_init__(self) -> None:
+        count = (lambda v: is_int(v) and v >= 0, "must be an integer >= 0")
+        check_fields(self, {
+            "rounds": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+            "episodes_per_round": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+            "first_seed": count, "validation_episodes": count, "validation_first_seed": count,
+            "beta": (lambda v: is_real(v) and 0 <= v <= 1, "must be in [0, 1]"),
+            "action_gain": (lambda v: is_real(v) and 0 < v < math.inf, "must be a finite number > 0"),
+        })
+
+    def rollout_seeds(self) -> range:
+        return range(self.first_seed, self.first_seed + self.rounds * self.episodes_per_round)
+
+    def validation_seeds(self) -> range:
+        return range(self.validation_first_seed, self.validation_first_seed + self.validation_episodes)
 
 
 def dagger(

@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -64,9 +64,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import coverage_env
-from coverage_env.config import CoverageConfig, is_int
+from coverage_env.cli import nonnegative_int, positive_int
+from coverage_env.config import CoverageConfig, check_fields, is_int
 from coverage_env.files import atomic_write, sha256_file, write_json_atomic, writer_lock
+from coverage_env.seeds import TRAINING
 from coverage_env.sim import MAP_CHANNELS, CoverageSim
+from policies.expert import N_RUNS
 from policies.rollout import rollout as batched_rollout
 
 MANIFEST = "manifest.json"
@@ -75,6 +78,38 @@ ARRAYS = ("features", "adjacency", "positions", "actions", "seeds")
 MAPS = "maps"
 #: The experts `make_expert` builds, by ``expert["policy"]``.
 EXPERTS = ("ExpertPolicy", "ClairvoyantCVT")
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """The settings of ``python -m imitation generate``, each an option of it (``--shard-size``, ...)."""
+
+    shard_size: int = field(default=50, metadata={"type": positive_int})
+    """Episodes per shard (the unit a resumed run skips or redoes)."""
+    first_seed: int = field(default=TRAINING.first, metadata={"type": nonnegative_int})
+    """Seed of the first episode; episode k uses first_seed + k."""
+    workers: int | None = field(default=None, metadata={"type": positive_int})
+    """Local processes (None: all cores)."""
+    expert: str = field(default="ExpertPolicy", metadata={"choices": EXPERTS})
+    """The labeler: ExpertPolicy (best-of-M + Hungarian) or ClairvoyantCVT (CoverageControl's
+    clairvoyant, which LPAC imitates)."""
+    expert_runs: int = field(default=N_RUNS, metadata={"type": positive_int})
+    """M, the random starts of ExpertPolicy."""
+    sample_every: int = field(default=1, metadata={"type": positive_int})
+    """Keep every k-th state (1: all)."""
+
+    def __post_init__(self) -> None:
+        positive = (lambda v: is_int(v) and v >= 1, "must be an integer >= 1")
+        check_fields(self, {
+            "shard_size": positive, "expert_runs": positive, "sample_every": positive,
+            "first_seed": (lambda v: is_int(v) and v >= 0, "must be an integer >= 0"),
+            "workers": (lambda v: v is None or (is_int(v) and v >= 1), "must be None or an integer >= 1"),
+            "expert": (lambda v: v in EXPERTS, f"must be one of {EXPERTS}"),
+        })
+
+    def expert_settings(self) -> dict[str, Any]:
+        """The expert record `generate` takes (`make_expert`)."""
+        return {"n_runs": self.expert_runs} if self.expert == "ExpertPolicy" else {"policy": self.expert}
 
 
 class DatasetError(ValueError):

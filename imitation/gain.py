@@ -10,13 +10,32 @@ Keep the seeds apart from training and test seeds.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from coverage_env.config import CoverageConfig
+from coverage_env.cli import nonnegative_int, positive_int
+from coverage_env.config import CoverageConfig, check_fields, is_int
+from coverage_env.seeds import VALIDATION
 from imitation.train import final_rewards
 from policies.gnn import CoverageGNN, GNNPolicy
 
+
+@dataclass(frozen=True)
+class GainConfig:
+    """The sweep settings of ``python -m imitation gain``, each an option of it (``--episodes``, ...)."""
+
+    episodes: int = field(default=2000, metadata={"type": positive_int})
+    """Episodes each candidate gain is scored on."""
+    first_seed: int = field(default=VALIDATION.first, metadata={"type": nonnegative_int})
+    """Seed of the first of those episodes."""
+
+    def __post_init__(self) -> None:
+        check_fields(self, {"episodes": (lambda v: is_int(v) and v >= 1, "must be an integer >= 1"),
+                            "first_seed": (lambda v: is_int(v) and v >= 0, "must be an integer >= 0")})
+
+    def seeds(self) -> list[int]:
+        return list(range(self.first_seed, self.first_seed + self.episodes))
 
 def sweep_action_gain(
     model: CoverageGNN, env_config: CoverageConfig, seeds: Sequence[int], gains: Sequence[float],
