@@ -166,6 +166,9 @@ class CoverageConfig:
         positive = (lambda v: is_real(v) and math.isfinite(v) and v > 0, "must be a finite number > 0")
         check_fields(self, {
             "width": positive, "length": positive, "resolution": positive, "max_speed": positive,
+            "reward_scale": positive,
+            "position_noise": (lambda v: is_real(v) and math.isfinite(v) and v >= 0,
+                               "must be a finite number >= 0 (world units)"),
             "sensing_radius": (lambda v: is_real(v) and not math.isnan(v) and v >= 0, "must be >= 0 (math.inf allowed)"),
             "init_spread": (lambda v: is_real(v) and math.isfinite(v) and v >= 0, "must be a finite number >= 0"),
             **{name: (lambda v, low=low: is_int(v) and v >= low, f"must be an integer >= {low}")
@@ -176,8 +179,6 @@ class CoverageConfig:
             reject(self, "sigma_range", "must be (low, high) with 0 < low <= high < inf")
         if self.reward_mode not in REWARD_MODES:
             reject(self, "reward_mode", f"must be one of {REWARD_MODES}")
-        if not is_real(self.reward_scale) or not math.isfinite(self.reward_scale) or not self.reward_scale > 0:
-            reject(self, "reward_scale", "must be a finite number > 0")
         if self.obs_mode not in OBS_MODES:
             reject(self, "obs_mode", f"must be one of {OBS_MODES}")
         if self.edge_scale is not None and (
@@ -231,8 +232,6 @@ class CoverageConfig:
             reject(self, "truncation", "needs peak_range (CoverageControl's features); the paper's are untruncated")
         if self.start not in STARTS:
             reject(self, "start", f"must be one of {STARTS}")
-        if not is_real(self.position_noise) or not math.isfinite(self.position_noise) or self.position_noise < 0:
-            reject(self, "position_noise", "must be a finite number >= 0 (world units)")
         if not is_int(self.obs_map_size) or self.obs_map_size < 1:
             reject(self, "obs_map_size", "must be an integer >= 1")
         if self.obs_mode == "maps":

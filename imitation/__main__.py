@@ -169,7 +169,7 @@ def _generate(args: argparse.Namespace, command: str) -> None:
     config = dataclass_from_arguments(GenerateConfig, args)
     check_seed_use({"dataset": range(config.first_seed, config.first_seed + args.episodes)})
     manifest = generate(args.out, _env_config(args), args.episodes, config.shard_size, config.first_seed,
-                        expert=config.expert_settings(), workers=config.workers, ray_address=args.ray or None,
+                        expert=config.expert_record(), workers=config.workers, ray_address=args.ray or None,
                         use_ray=args.ray is not None, sample_every=config.sample_every)
     print(f"{manifest['episodes']} episodes in {args.out}")
 

@@ -107,8 +107,8 @@ class GenerateConfig:
             "expert": (lambda v: v in EXPERTS, f"must be one of {EXPERTS}"),
         })
 
-    def expert_settings(self) -> dict[str, Any]:
-        """The expert record `generate` takes (`make_expert`)."""
+    def expert_record(self) -> dict[str, Any]:
+        """The ``expert`` settings `generate` takes (`make_expert`)."""
         return {"n_runs": self.expert_runs} if self.expert == "ExpertPolicy" else {"policy": self.expert}
 
 

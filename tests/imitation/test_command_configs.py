@@ -45,5 +45,5 @@ def test_the_seed_ranges_follow_the_settings():
     assert DaggerConfig(rounds=2, episodes_per_round=3, first_seed=10).rollout_seeds() == range(10, 16)
     assert DaggerConfig(validation_episodes=2, validation_first_seed=5).validation_seeds() == range(5, 7)
     assert GainConfig(episodes=3, first_seed=7).seeds() == [7, 8, 9]
-    assert GenerateConfig(expert="ClairvoyantCVT").expert_settings() == {"policy": "ClairvoyantCVT"}
-    assert GenerateConfig(expert_runs=4).expert_settings() == {"n_runs": 4}
+    assert GenerateConfig(expert="ClairvoyantCVT").expert_record() == {"policy": "ClairvoyantCVT"}
+    assert GenerateConfig(expert_runs=4).expert_record() == {"n_runs": 4}
